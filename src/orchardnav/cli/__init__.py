@@ -1,0 +1,1 @@
+"""The `orchardnav` command line."""

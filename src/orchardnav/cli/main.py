@@ -1,0 +1,45 @@
+"""`orchardnav`: one command, with a sub-command per stage. Thin: parse, call, print."""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import typer
+
+from orchardnav.errors import OrchardNavError
+
+app = typer.Typer(
+    name="orchardnav",
+    help="Vision-based quadrotor navigation in orchard rows by intervention-based imitation.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _register() -> None:
+    from orchardnav.cli import bench, data, sim, world
+
+    app.add_typer(world.app, name="world")
+    app.add_typer(sim.app, name="sim")
+    app.add_typer(data.app, name="data")
+    app.add_typer(bench.app, name="bench")
+    app.command("demo")(sim.demo)
+
+
+_register()
+
+
+def main() -> None:
+    """Entry point: a project error becomes one line on stderr and exit code 2."""
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    try:
+        app()
+    except OrchardNavError as exc:
+        print(f"orchardnav: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()
