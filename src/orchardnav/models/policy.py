@@ -1,0 +1,99 @@
+"""The latent policy: (VAE latent ⊕ drone state) → yaw-rate command (paper, Sec. 3.2.2).
+
+An MLP with two hidden layers of 256 ReLU units and a tanh output, trained by MSE to the
+pilot's command. The state is normalised inside the module by a `StateNormalizer` whose mean
+and std are buffers, so they travel in the checkpoint with the weights.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from orchardnav.keys import STATE_DIM, STATE_FLIP_SIGN
+from orchardnav.models import registry
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Sizes of the latent policy; the defaults are the paper's."""
+
+    latent_dim: int = 256
+    """Size of the VAE latent it reads (must equal the VAE's)."""
+    state_dim: int = STATE_DIM
+    """Size of the drone state vector (``keys.STATE_NAMES``)."""
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths (paper: two of 256)."""
+
+    def __post_init__(self) -> None:
+        if self.latent_dim < 1:
+            raise ValueError(f"latent_dim must be >= 1, got {self.latent_dim}")
+        if self.state_dim < 0:
+            raise ValueError(f"state_dim must be >= 0, got {self.state_dim}")
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise ValueError(f"hidden must be one or more positive widths, got {self.hidden}")
+
+
+class StateNormalizer(nn.Module):
+    """``(state - mean) / std`` with the statistics as buffers (saved with the weights)."""
+
+    def __init__(self, dim: int = STATE_DIM, eps: float = 1e-6) -> None:
+        super().__init__()
+        self.eps = eps
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+    @torch.no_grad()
+    def fit(self, states: torch.Tensor, mirror: bool = False) -> None:
+        """Set mean/std from (N, dim) states; ``mirror`` also counts their flipped copies.
+
+        With flip augmentation the policy sees mirrored states too, so the statistics are
+        taken over both (roll, body_vy and yaw_rate then have mean 0).
+        """
+        states = states.float().reshape(-1, self.mean.shape[0])
+        if mirror:
+            sign = torch.tensor(STATE_FLIP_SIGN, dtype=states.dtype)
+            states = torch.cat([states, states * sign])
+        if states.shape[0] == 0:
+            raise ValueError("cannot fit a StateNormalizer on zero states")
+        self.mean.copy_(states.mean(0))
+        std = states.std(0, unbiased=False) if states.shape[0] > 1 else torch.ones_like(self.std)
+        self.std.copy_(std.clamp_min(self.eps))  # a constant channel (height held) stays finite
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        """state: (B, dim) → (B, dim) normalised."""
+        return (state - self.mean) / self.std
+
+
+class LatentPolicy(nn.Module):
+    """MLP from the latent and the normalised state to a command in [-1, 1]."""
+
+    def __init__(self, cfg: PolicyConfig | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg or PolicyConfig()
+        self.normalizer = StateNormalizer(self.cfg.state_dim)
+        layers: list[nn.Module] = []
+        width = self.cfg.latent_dim + self.cfg.state_dim
+        for h in self.cfg.hidden:
+            layers += [nn.Linear(width, h), nn.ReLU()]
+            width = h
+        layers += [nn.Linear(width, 1), nn.Tanh()]
+        self.mlp = nn.Sequential(*layers)
+
+    def forward(self, z: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """z: (B, latent_dim), state: (B, state_dim) raw → (B,) command in [-1, 1]."""
+        x = torch.cat([z, self.normalizer(state.to(z.dtype))], dim=-1)  # (B, L + 6)
+        return self.mlp(x).squeeze(-1)
+
+
+def policy_loss(pred: torch.Tensor, command: torch.Tensor) -> dict[str, torch.Tensor]:
+    """MSE to the pilot's command (paper, Eq. 2)."""
+    mse = torch.mean((pred.float() - command.float()) ** 2)
+    return {"loss": mse, "mse": mse}
+
+
+registry.register_model(
+    "latent_policy", PolicyConfig, LatentPolicy, description="MLP on VAE latent + state"
+)

@@ -1,0 +1,108 @@
+"""The VAE controller: frozen VAE encoder (μ) + latent policy, behind the `Controller` protocol.
+
+One module holds both parts, so a policy run's ``model.safetensors`` is the whole controller
+(encoder, policy and the state normalisation) and loads without the VAE run it came from.
+At inference the latent is μ, not a sample (the authors' field code).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from orchardnav.errors import OrchardNavError
+from orchardnav.keys import OBS_IMAGE, OBS_STATE
+from orchardnav.models import registry
+from orchardnav.models.policy import LatentPolicy, PolicyConfig
+from orchardnav.models.vae import VAE, Encoder, VAEConfig, resize_images, to_model_range
+
+
+@dataclass(frozen=True)
+class VAEControllerConfig:
+    """The two parts' sizes."""
+
+    vae: VAEConfig = field(default_factory=VAEConfig)
+    """The VAE whose encoder reads the frame."""
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    """The latent policy."""
+
+    def __post_init__(self) -> None:
+        if self.vae.latent_dim != self.policy.latent_dim:
+            raise ValueError(
+                f"policy.latent_dim ({self.policy.latent_dim}) must equal "
+                f"vae.latent_dim ({self.vae.latent_dim})"
+            )
+
+
+class VAEController(nn.Module):
+    """Camera frame + state → yaw-rate command in [-1, 1]; a `Controller`."""
+
+    def __init__(self, cfg: VAEControllerConfig | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg or VAEControllerConfig()
+        self.encoder = Encoder(self.cfg.vae)
+        self.policy = LatentPolicy(self.cfg.policy)
+        self.eval()
+
+    @classmethod
+    def from_parts(cls, vae: VAE, policy: LatentPolicy) -> VAEController:
+        """A controller holding copies of ``vae``'s encoder and ``policy``'s weights."""
+        ctrl = cls(VAEControllerConfig(vae.cfg, policy.cfg))
+        ctrl.encoder.load_state_dict(vae.encoder.state_dict())
+        ctrl.policy.load_state_dict(policy.state_dict())
+        return ctrl.to(next(policy.parameters()).device).eval()
+
+    @property
+    def device(self) -> torch.device:
+        """Where the weights are."""
+        return next(self.parameters()).device
+
+    def forward(self, image: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """image: (B, 3, S, S) in [-1, 1] at the VAE's size, state: (B, 6) raw → (B,) command."""
+        mu, _ = self.encoder(image)  # (B, L); μ, no sampling at inference
+        return self.policy(mu, state)
+
+    def preprocess(self, image: np.ndarray) -> torch.Tensor:
+        """uint8 (H, W, 3) frame, any size → (1, 3, S, S) in [-1, 1] on the weights' device."""
+        if image.ndim != 3 or image.shape[2] != 3:
+            raise ValueError(f"expected an (H, W, 3) image, got shape {image.shape}")
+        x = torch.from_numpy(np.ascontiguousarray(image)).to(self.device)
+        x = x.permute(2, 0, 1).unsqueeze(0).float() / 255.0  # (1, 3, H, W) in [0, 1]
+        x = resize_images(x, self.cfg.vae.image_size)  # (1, 3, S, S)
+        return to_model_range(x)
+
+    def reset(self) -> None:
+        """No memory between ticks: nothing to forget."""
+
+    @torch.no_grad()
+    def select_action(self, obs: Mapping[str, np.ndarray]) -> float:
+        """The command for this tick, in [-1, 1]."""
+        if self.training:
+            self.eval()
+        image = self.preprocess(np.asarray(obs[OBS_IMAGE]))
+        state = torch.as_tensor(np.asarray(obs[OBS_STATE], dtype=np.float32), device=self.device)
+        return float(self(image, state.reshape(1, -1))[0].clamp(-1.0, 1.0))
+
+
+def load_vae_controller(run_dir: str | Path, device: str = "cpu") -> VAEController:
+    """The controller of a ``orchardnav train policy`` run, in eval mode on ``device``."""
+    from orchardnav.models.checkpoint import load_model
+
+    ctrl = load_model(run_dir, model="vae_controller", device=device)
+    if not isinstance(ctrl, VAEController):
+        raise OrchardNavError(f"{run_dir}: expected a VAEController, got {type(ctrl).__name__}")
+    return ctrl
+
+
+registry.register_model(
+    "vae_controller",
+    VAEControllerConfig,
+    VAEController,
+    load_controller=load_vae_controller,
+    description="VAE encoder (μ) + latent policy: the paper's controller",
+)

@@ -1,0 +1,89 @@
+"""The VAE controller behind the `Controller` protocol."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from orchardnav.keys import OBS_IMAGE, OBS_STATE, STATE_DIM
+from orchardnav.models.checkpoint import RunConfig, save_weights, write_run_config
+from orchardnav.models.controller import Controller
+from orchardnav.models.policy import LatentPolicy, PolicyConfig
+from orchardnav.models.registry import load_controller
+from orchardnav.models.vae import VAE, VAEConfig
+from orchardnav.models.vae_controller import VAEController, VAEControllerConfig
+
+torch.set_num_threads(1)
+
+SMALL = VAEControllerConfig(
+    VAEConfig(image_size=32, latent_dim=8, channels=(4, 4, 8, 8, 8)),
+    PolicyConfig(latent_dim=8, hidden=(16, 16)),
+)
+
+
+def _obs(h: int, w: int, seed: int = 0) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return {
+        OBS_IMAGE: rng.integers(0, 256, (h, w, 3), dtype=np.uint8),
+        OBS_STATE: rng.normal(size=STATE_DIM).astype(np.float32),
+    }
+
+
+def test_is_a_controller_and_takes_any_frame_size():
+    torch.manual_seed(0)
+    ctrl = VAEController(SMALL)
+    assert isinstance(ctrl, Controller)
+    ctrl.reset()
+    for h, w in [(480, 640), (32, 32), (17, 50)]:
+        a = ctrl.select_action(_obs(h, w))
+        assert isinstance(a, float) and -1.0 <= a <= 1.0
+
+
+def test_default_sizes_resize_to_128():
+    ctrl = VAEController()
+    assert ctrl.preprocess(_obs(480, 640)[OBS_IMAGE]).shape == (1, 3, 128, 128)
+
+
+def test_deterministic_eval_mode_and_no_grad():
+    torch.manual_seed(0)
+    ctrl = VAEController(SMALL)
+    ctrl.train()  # even if someone left it training, it acts in eval mode (BN running stats)
+    obs = _obs(60, 80, seed=3)
+    a = ctrl.select_action(obs)
+    assert not ctrl.training
+    assert ctrl.select_action(obs) == a
+    image = ctrl.preprocess(obs[OBS_IMAGE])
+    state = torch.from_numpy(obs[OBS_STATE])[None]
+    with torch.no_grad():
+        mu, _ = ctrl.encoder(image)
+        want = ctrl.policy(mu, state)
+    assert a == pytest.approx(float(want[0]), abs=1e-6)
+
+
+def test_from_parts_copies_the_encoder_and_policy():
+    torch.manual_seed(0)
+    vae, policy = VAE(SMALL.vae).eval(), LatentPolicy(SMALL.policy)
+    ctrl = VAEController.from_parts(vae, policy)
+    x = torch.rand(2, 3, 32, 32) * 2 - 1
+    s = torch.randn(2, STATE_DIM)
+    with torch.no_grad():
+        assert torch.allclose(ctrl(x, s), policy(vae.encode(x)[0], s))
+
+
+def test_latent_sizes_must_agree():
+    with pytest.raises(ValueError, match="latent_dim"):
+        VAEControllerConfig(VAEConfig(latent_dim=8), PolicyConfig(latent_dim=16))
+
+
+def test_load_controller_from_a_run_folder(tmp_path):
+    torch.manual_seed(0)
+    ctrl = VAEController(SMALL)
+    save_weights(ctrl, tmp_path / "model.safetensors", "vae_controller")
+    from orchardnav.config import to_dict
+
+    write_run_config(tmp_path, RunConfig("vae_controller", to_dict(SMALL)))
+    loaded = load_controller(tmp_path)
+    assert isinstance(loaded, VAEController)
+    obs = _obs(48, 64)
+    assert loaded.select_action(obs) == ctrl.select_action(obs)
