@@ -1,0 +1,479 @@
+"""A small, generic training loop: hooks, validation, early stopping, checkpoints, resume.
+
+One step reads as named hooks (STYLE.md): ``prepare_batch`` → ``losses`` (a dict with a
+``"loss"`` entry) → `Trainer.step` → `Trainer.log`. What is trained is a `TrainTask`; the VAE,
+the latent policy and the DroNet baseline are each a small subclass::
+
+    class DroNetTask(TrainTask):
+        model_name = "dronet"
+        def prepare_batch(self, batch, train, rng):      # Sample → device tensors, augmented
+            ...
+        def losses(self, batch, train, rng):
+            return {"loss": F.mse_loss(self.model(batch.image, batch.state), batch.command)}
+
+    Trainer(task, TrainerConfig(...), train_set, val_set, out_dir).fit()
+
+The run folder gets ``model.safetensors`` (the best weights, via `TrainTask.save_best`),
+``resume.pt`` (everything needed to go on after a kill: weights, optimiser, AMP scaler, RNG
+states, counters), ``metrics.jsonl`` (one line per epoch) and ``tb/`` (TensorBoard).
+Batches are drawn from a permutation seeded by (seed, epoch), and a resume mid-epoch skips the
+batches already done, so a killed and resumed run retraces the uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import os
+import time
+import warnings
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+from torch.utils.data import DataLoader, Dataset, Sampler
+from tqdm.auto import tqdm
+
+from orchardnav.errors import OrchardNavError
+from orchardnav.models.checkpoint import (
+    RESUME_FILE,
+    load_resume_state,
+    save_resume_state,
+)
+
+log = logging.getLogger(__name__)
+
+DEVICES = ("auto", "cpu", "cuda")
+
+
+@dataclass(frozen=True)
+class TrainerConfig:
+    """How to fit: optimiser, schedule, stopping, hardware. Defaults: the authors' values."""
+
+    epochs: int = 200
+    """Most passes over the training set (authors: up to 200)."""
+    batch_size: int = 128
+    """Samples per optimiser step (authors: 128)."""
+    lr: float = 5e-5
+    """Adam learning rate (authors: 5e-5)."""
+    weight_decay: float = 0.0
+    """Adam L2 weight decay."""
+    grad_clip: float = 0.0
+    """Clip the gradient norm to this; 0 = no clipping."""
+    val_fraction: float = 0.1
+    """Share of episodes held out for validation and early stopping."""
+    patience: int = 10
+    """Stop after this many epochs without a validation improvement; 0 = never stop early."""
+    min_delta: float = 0.0
+    """Smallest drop of the validation loss that counts as an improvement."""
+    seed: int = 0
+    """Seeds the initial weights, the batch order, augmentation and latent sampling."""
+    device: str = "auto"
+    """auto (CUDA when there is one), cpu or cuda."""
+    amp: bool = True
+    """Mixed precision on CUDA (bfloat16 where supported, else float16 with loss scaling)."""
+    num_workers: int = -1
+    """Data-loading worker processes; -1 = 0 on CPU, up to 8 on CUDA."""
+    max_steps_per_epoch: int = 0
+    """Cap on optimiser steps per epoch (quick runs, benchmarks); 0 = the whole set."""
+    checkpoint_every: int = 0
+    """Also save the resume state every this many steps inside an epoch; 0 = per epoch only."""
+    log_every: int = 10
+    """Write training scalars to TensorBoard every this many steps."""
+    progress: bool = True
+    """Show tqdm progress bars."""
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "log_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise ValueError(f"lr must be a positive number, got {self.lr}")
+        for name in ("weight_decay", "grad_clip", "min_delta"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        for name in ("patience", "max_steps_per_epoch", "checkpoint_every"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.num_workers < -1:
+            raise ValueError(f"num_workers must be >= -1, got {self.num_workers}")
+        if self.device not in DEVICES:
+            raise ValueError(f"device must be one of {DEVICES}, got {self.device!r}")
+
+
+def resolve_device(device: str) -> torch.device:
+    """``auto`` → CUDA when available, else CPU; asking for CUDA without one is an error."""
+    if device not in DEVICES:
+        raise OrchardNavError(f"device must be one of {DEVICES}, got {device!r}")
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise OrchardNavError("device 'cuda' asked for, but torch sees no CUDA device")
+    return torch.device(device)
+
+
+def amp_dtype(device: torch.device, enabled: bool) -> torch.dtype | None:
+    """The autocast dtype for ``device``, or None for full precision (always on CPU)."""
+    if not enabled or device.type != "cuda":
+        return None
+    return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+
+
+class TrainTask:
+    """What a `Trainer` fits. Subclass and fill in the hooks.
+
+    Attributes:
+        model: the module whose state is checkpointed and resumed (it may hold frozen parts).
+        model_name: registry name written with the weights.
+    """
+
+    model: nn.Module
+    model_name: str = ""
+
+    def trainable_parameters(self) -> Iterable[nn.Parameter]:
+        """Parameters the optimiser updates (default: all that require grad)."""
+        return [p for p in self.model.parameters() if p.requires_grad]
+
+    def set_mode(self, train: bool) -> None:
+        """Switch train/eval mode (override to keep frozen parts in eval mode)."""
+        self.model.train(train)
+
+    def prepare_batch(self, batch: Any, train: bool, rng: torch.Generator) -> Any:
+        """Move a collated batch to the device and augment it (training only)."""
+        raise NotImplementedError
+
+    def losses(self, batch: Any, train: bool, rng: torch.Generator) -> dict[str, torch.Tensor]:
+        """Scalar losses; ``"loss"`` is minimised, the others are logged."""
+        raise NotImplementedError
+
+    def batch_size(self, batch: Any) -> int:
+        """Samples in a prepared batch (for throughput)."""
+        first = batch[0] if isinstance(batch, Sequence) else batch
+        return int(first.shape[0])
+
+    def save_best(self, out_dir: Path) -> None:
+        """Write the weights that gave the best validation loss (``model.safetensors``)."""
+        raise NotImplementedError
+
+    def on_epoch_end(self, trainer: Trainer, epoch: int, metrics: dict[str, float]) -> None:
+        """After validation of each epoch (e.g. save a grid of reconstructions)."""
+
+
+@dataclass
+class FitResult:
+    """How a fit ended."""
+
+    best_val_loss: float
+    """Lowest validation loss seen (training loss when there was no validation set)."""
+    best_epoch: int
+    """Epoch (0-based) of that loss."""
+    epochs_run: int
+    """Epochs completed, including those before a resume."""
+    stopped_early: bool
+    """True when patience ran out before ``epochs``."""
+    history: list[dict[str, float]] = field(default_factory=list)
+    """Per-epoch metrics (what ``metrics.jsonl`` holds)."""
+
+
+class _EpochSampler(Sampler[int]):
+    """Indices of a seeded permutation, from ``start`` on."""
+
+    def __init__(self, n: int, seed: int, epoch: int, start: int = 0) -> None:
+        self.n, self.seed, self.epoch, self.start = n, seed, epoch, start
+
+    def __iter__(self) -> Iterator[int]:
+        g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+        return iter(torch.randperm(self.n, generator=g)[self.start :].tolist())
+
+    def __len__(self) -> int:
+        return max(0, self.n - self.start)
+
+
+class Trainer:
+    """Fits a `TrainTask` on a training set, validating and checkpointing every epoch."""
+
+    def __init__(
+        self,
+        task: TrainTask,
+        cfg: TrainerConfig,
+        train_set: Dataset,
+        val_set: Dataset | None,
+        out_dir: str | Path,
+        collate_fn: Any = None,
+    ) -> None:
+        if len(train_set) == 0:  # type: ignore[arg-type]
+            raise OrchardNavError("nothing to train on: the training set is empty")
+        self.task, self.cfg = task, cfg
+        self.train_set, self.val_set = train_set, val_set
+        if val_set is not None and len(val_set) == 0:  # type: ignore[arg-type]
+            self.val_set = None
+        self.out_dir = Path(out_dir)
+        self.collate_fn = collate_fn
+        self.device = resolve_device(cfg.device)
+        self.amp_dtype = amp_dtype(self.device, cfg.amp)
+        task.model.to(self.device)
+        params = list(task.trainable_parameters())
+        if not params:
+            raise ValueError("the task has no trainable parameters")
+        self.optimizer = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.scaler = torch.amp.GradScaler(
+            "cuda", enabled=self.amp_dtype == torch.float16
+        )
+        self.rng = torch.Generator(device=self.device).manual_seed(cfg.seed)
+        self.epoch = 0
+        self.step_in_epoch = 0
+        self.global_step = 0
+        self.best = math.inf
+        self.best_epoch = -1
+        self.bad_epochs = 0
+        self.finished = False
+        self.stopped_early = False
+        self.history: list[dict[str, float]] = []
+        self._writer: Any = None
+
+    # --- the step, as hooks ------------------------------------------------------------
+
+    def autocast(self) -> contextlib.AbstractContextManager:
+        """Mixed precision on CUDA when enabled; a no-op otherwise."""
+        if self.amp_dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(device_type=self.device.type, dtype=self.amp_dtype)
+
+    def step(self, losses: dict[str, torch.Tensor]) -> None:
+        """Backward on ``losses["loss"]`` and one optimiser update."""
+        loss = losses["loss"]
+        if not torch.isfinite(loss):
+            raise OrchardNavError(
+                f"loss became {float(loss.detach())} at step {self.global_step}; "
+                "lower --lr or check the data"
+            )
+        self.optimizer.zero_grad(set_to_none=True)
+        self.scaler.scale(loss).backward()
+        if self.cfg.grad_clip > 0:
+            self.scaler.unscale_(self.optimizer)
+            nn.utils.clip_grad_norm_(
+                [p for g in self.optimizer.param_groups for p in g["params"]], self.cfg.grad_clip
+            )
+        self.scaler.step(self.optimizer)
+        self.scaler.update()
+
+    def log(self, scalars: dict[str, float], prefix: str, step: int) -> None:
+        """Write scalars to TensorBoard under ``prefix/``."""
+        writer = self.writer
+        for key, value in scalars.items():
+            writer.add_scalar(f"{prefix}/{key}", value, step)
+
+    @property
+    def writer(self) -> Any:
+        """The TensorBoard writer (``out_dir/tb``), opened on first use."""
+        if self._writer is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._writer = SummaryWriter(log_dir=str(self.out_dir / "tb"))
+        return self._writer
+
+    # --- loaders -----------------------------------------------------------------------
+
+    def _workers(self) -> int:
+        if self.cfg.num_workers >= 0:
+            return self.cfg.num_workers
+        return 0 if self.device.type == "cpu" else min(8, max(0, (os.cpu_count() or 1) - 1))
+
+    def _loader(self, dataset: Dataset, sampler: Sampler[int] | None) -> DataLoader:
+        workers = self._workers()
+        return DataLoader(
+            dataset,
+            batch_size=self.cfg.batch_size,
+            sampler=sampler,
+            shuffle=False,
+            num_workers=workers,
+            pin_memory=self.device.type == "cuda",
+            collate_fn=self.collate_fn,
+            persistent_workers=False,
+            drop_last=False,
+        )
+
+    # --- epochs ------------------------------------------------------------------------
+
+    def train_epoch(self) -> dict[str, float]:
+        """One pass (or ``max_steps_per_epoch`` steps) over the training set."""
+        cfg = self.cfg
+        n = len(self.train_set)  # type: ignore[arg-type]
+        steps_total = math.ceil(n / cfg.batch_size)
+        if cfg.max_steps_per_epoch:
+            steps_total = min(steps_total, cfg.max_steps_per_epoch)
+        start = self.step_in_epoch
+        sampler = _EpochSampler(n, cfg.seed, self.epoch, start * cfg.batch_size)
+        self.task.set_mode(True)
+        sums: dict[str, float] = {}
+        count = 0
+        bar = tqdm(
+            total=steps_total, initial=start, desc=f"epoch {self.epoch + 1}/{cfg.epochs}",
+            disable=not cfg.progress, leave=False, unit="step",
+        )
+        t0 = time.perf_counter()
+        with bar:
+            for raw in self._loader(self.train_set, sampler):
+                if self.step_in_epoch >= steps_total:
+                    break
+                batch = self.task.prepare_batch(raw, True, self.rng)
+                with self.autocast():
+                    losses = self.task.losses(batch, True, self.rng)
+                self.step(losses)
+                size = self.task.batch_size(batch)
+                values = {k: float(v.detach()) for k, v in losses.items()}
+                for k, v in values.items():
+                    sums[k] = sums.get(k, 0.0) + v * size
+                count += size
+                self.step_in_epoch += 1
+                self.global_step += 1
+                if self.global_step % cfg.log_every == 0:
+                    self.log(values, "train", self.global_step)
+                bar.update(1)
+                bar.set_postfix(loss=f"{values['loss']:.4g}")
+                if cfg.checkpoint_every and self.step_in_epoch % cfg.checkpoint_every == 0:
+                    self.save_resume()
+        elapsed = time.perf_counter() - t0
+        out = {k: v / max(count, 1) for k, v in sums.items()}
+        out["samples_per_s"] = count / elapsed if elapsed > 0 else 0.0
+        return out
+
+    @torch.no_grad()
+    def validate(self) -> dict[str, float]:
+        """Mean losses over the validation set, with a fixed-seed RNG (so it is repeatable)."""
+        if self.val_set is None:
+            return {}
+        self.task.set_mode(False)
+        rng = torch.Generator(device=self.device).manual_seed(self.cfg.seed + 7919)
+        sums: dict[str, float] = {}
+        count = 0
+        loader = self._loader(self.val_set, None)
+        for raw in tqdm(loader, desc="validate", disable=not self.cfg.progress, leave=False):
+            batch = self.task.prepare_batch(raw, False, rng)
+            with self.autocast():
+                losses = self.task.losses(batch, False, rng)
+            size = self.task.batch_size(batch)
+            for k, v in losses.items():
+                sums[k] = sums.get(k, 0.0) + float(v) * size
+            count += size
+        return {k: v / max(count, 1) for k, v in sums.items()}
+
+    def fit(self, resume: bool = False) -> FitResult:
+        """Train until ``epochs`` or early stopping; ``resume`` continues from ``resume.pt``."""
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        if resume:
+            self.load_resume()
+        if self.val_set is None and not self.finished:
+            warnings.warn(
+                "no validation set: early stopping and the best checkpoint follow the "
+                "training loss",
+                stacklevel=2,
+            )
+        cfg = self.cfg
+        try:
+            while not self.finished and self.epoch < cfg.epochs:
+                train_metrics = self.train_epoch()
+                val_metrics = self.validate()
+                monitored = val_metrics.get("loss", train_metrics["loss"])
+                metrics = {"epoch": float(self.epoch), "step": float(self.global_step)}
+                metrics.update({f"train_{k}": v for k, v in train_metrics.items()})
+                metrics.update({f"val_{k}": v for k, v in val_metrics.items()})
+                self.log(val_metrics, "val", self.global_step)
+                speed = {"samples_per_s": train_metrics["samples_per_s"]}
+                self.log(speed, "train", self.global_step)
+                improved = monitored < self.best - cfg.min_delta
+                if improved:
+                    self.best, self.best_epoch, self.bad_epochs = monitored, self.epoch, 0
+                    self.task.save_best(self.out_dir)
+                else:
+                    self.bad_epochs += 1
+                self.task.set_mode(False)
+                self.task.on_epoch_end(self, self.epoch, metrics)
+                self.history.append(metrics)
+                with (self.out_dir / "metrics.jsonl").open("a") as f:
+                    f.write(json.dumps(metrics) + "\n")
+                log.info(
+                    "epoch %d: train loss %.5g, val loss %s%s", self.epoch + 1,
+                    train_metrics["loss"],
+                    f"{val_metrics['loss']:.5g}" if val_metrics else "-",
+                    " (best)" if improved else "",
+                )
+                self.epoch += 1
+                self.step_in_epoch = 0
+                if cfg.patience and self.bad_epochs >= cfg.patience:
+                    self.stopped_early = True
+                    log.info("early stop: %d epochs without improvement", self.bad_epochs)
+                self.finished = self.stopped_early or self.epoch >= cfg.epochs
+                self.save_resume()
+        finally:
+            if self._writer is not None:
+                self._writer.close()
+                self._writer = None
+        return FitResult(
+            self.best, self.best_epoch, self.epoch, self.stopped_early, list(self.history)
+        )
+
+    # --- resume ------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs."""
+        return {
+            "model": self.task.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "scaler": self.scaler.state_dict(),
+            "rng": self.rng.get_state(),
+            "torch_rng": torch.get_rng_state(),
+            "epoch": self.epoch,
+            "step_in_epoch": self.step_in_epoch,
+            "global_step": self.global_step,
+            "best": self.best,
+            "best_epoch": self.best_epoch,
+            "bad_epochs": self.bad_epochs,
+            "finished": self.finished,
+            "stopped_early": self.stopped_early,
+            "history": self.history,
+            "model_name": self.task.model_name,
+        }
+
+    def save_resume(self) -> None:
+        """Write ``resume.pt`` (atomically)."""
+        save_resume_state(self.out_dir / RESUME_FILE, self.state_dict())
+
+    def load_resume(self) -> None:
+        """Restore from ``out_dir/resume.pt``."""
+        path = self.out_dir / RESUME_FILE
+        state = load_resume_state(path)
+        if state.get("model_name") != self.task.model_name:
+            raise OrchardNavError(
+                f"{path}: resume state of a {state.get('model_name')!r} run, "
+                f"this is a {self.task.model_name!r} run"
+            )
+        try:
+            self.task.model.load_state_dict(state["model"])
+            self.optimizer.load_state_dict(state["optimizer"])
+        except (RuntimeError, ValueError, KeyError) as exc:
+            raise OrchardNavError(f"{path}: does not fit this model/config ({exc})") from exc
+        try:
+            self.scaler.load_state_dict(state["scaler"])
+            self.rng.set_state(state["rng"])
+            torch.set_rng_state(state["torch_rng"])
+        except (RuntimeError, KeyError) as exc:
+            raise OrchardNavError(f"{path}: unusable RNG/scaler state ({exc})") from exc
+        for key in ("epoch", "step_in_epoch", "global_step", "best", "best_epoch",
+                    "bad_epochs", "finished", "stopped_early", "history"):
+            setattr(self, key, state[key])
+        if self.finished:
+            log.info("%s: run already finished (epoch %d); nothing to resume", path, self.epoch)
+        else:
+            log.info("resuming at epoch %d, step %d", self.epoch + 1, self.step_in_epoch)
+        # metrics.jsonl may hold epochs after the saved state (killed between writes): trim.
+        metrics = self.out_dir / "metrics.jsonl"
+        if metrics.is_file():
+            metrics.write_text("".join(json.dumps(m) + "\n" for m in self.history))

@@ -1,0 +1,169 @@
+"""The generic Trainer on a toy regression task: it learns, stops early, resumes exactly."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+from torch import nn
+from torch.utils.data import TensorDataset
+
+from orchardnav.errors import OrchardNavError
+from orchardnav.models.checkpoint import RESUME_FILE, read_weights, save_weights
+from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask, resolve_device
+
+torch.set_num_threads(1)
+
+
+class LineTask(TrainTask):
+    """Fit y = 2x - 1 with one linear unit (plus noise drawn from the trainer's RNG)."""
+
+    model_name = "toy_line"
+
+    def __init__(self, noise: float = 0.0) -> None:
+        torch.manual_seed(0)
+        self.model = nn.Linear(1, 1)
+        self.noise = noise
+
+    def prepare_batch(self, batch, train, rng):
+        x, y = batch
+        if train and self.noise:
+            x = x + self.noise * torch.randn(x.shape, generator=rng)
+        return x, y
+
+    def losses(self, batch, train, rng):
+        x, y = batch
+        mse = torch.mean((self.model(x).squeeze(-1) - y) ** 2)
+        return {"loss": mse, "mse": mse}
+
+    def save_best(self, out_dir):
+        save_weights(self.model, out_dir / "model.safetensors", self.model_name)
+
+
+def _data(n: int, seed: int) -> TensorDataset:
+    g = torch.Generator().manual_seed(seed)
+    x = torch.rand(n, 1, generator=g) * 2 - 1
+    return TensorDataset(x, 2 * x[:, 0] - 1)
+
+
+def _cfg(**kw) -> TrainerConfig:
+    base = dict(epochs=30, batch_size=8, lr=0.05, patience=0, device="cpu", progress=False)
+    base.update(kw)
+    return TrainerConfig(**base)
+
+
+def test_learns_and_writes_run_files(tmp_path):
+    task = LineTask()
+    result = Trainer(task, _cfg(), _data(64, 0), _data(16, 1), tmp_path).fit()
+    assert result.best_val_loss < 1e-2
+    assert result.epochs_run == 30 and not result.stopped_early
+    lines = (tmp_path / "metrics.jsonl").read_text().splitlines()
+    assert len(lines) == 30 and "val_loss" in json.loads(lines[-1])
+    assert (tmp_path / RESUME_FILE).is_file()
+    assert any((tmp_path / "tb").iterdir())
+    best = read_weights(tmp_path / "model.safetensors", "toy_line")
+    assert set(best) == {"weight", "bias"}
+
+
+def test_early_stopping_stops_when_validation_stalls(tmp_path):
+    # a validation set unrelated to the training target: it cannot keep improving
+    g = torch.Generator().manual_seed(3)
+    val = TensorDataset(torch.rand(16, 1, generator=g), torch.randn(16, generator=g))
+    result = Trainer(LineTask(), _cfg(patience=2), _data(64, 0), val, tmp_path).fit()
+    assert result.stopped_early
+    assert result.epochs_run == result.best_epoch + 1 + 2
+
+
+def _final_weights(out_dir):
+    return read_weights(out_dir / "model.safetensors", "toy_line")["weight"]
+
+
+class Killed(Exception):
+    """Stands in for the process being killed."""
+
+
+class DiesAfter(LineTask):
+    """A LineTask whose process is 'killed' when it is about to take step ``n + 1``."""
+
+    def __init__(self, n: int) -> None:
+        super().__init__(noise=0.1)
+        self.n, self.calls = n, 0
+
+    def prepare_batch(self, batch, train, rng):
+        if train:
+            self.calls += 1
+            if self.calls > self.n:
+                raise Killed
+        return super().prepare_batch(batch, train, rng)
+
+
+@pytest.mark.parametrize(
+    ("kill_after_steps", "checkpoint_every"),
+    [(8, 0), (13, 0), (13, 1)],  # at an epoch's end, mid-epoch from the epoch's state or a step's
+)
+def test_resume_retraces_the_uninterrupted_run(tmp_path, kill_after_steps, checkpoint_every):
+    cfg = _cfg(epochs=4, checkpoint_every=checkpoint_every)
+    full = Trainer(LineTask(noise=0.1), cfg, _data(32, 0), _data(8, 1), tmp_path / "full")
+    full.fit()
+    killed = Trainer(DiesAfter(kill_after_steps), cfg, _data(32, 0), _data(8, 1), tmp_path / "k")
+    with pytest.raises(Killed):
+        killed.fit()
+    again = Trainer(LineTask(noise=0.1), cfg, _data(32, 0), _data(8, 1), tmp_path / "k")
+    result = again.fit(resume=True)
+    assert result.epochs_run == 4
+    assert again.global_step == full.global_step
+    assert torch.equal(again.task.model.weight, full.task.model.weight)
+    assert torch.equal(_final_weights(tmp_path / "k"), _final_weights(tmp_path / "full"))
+    assert len((tmp_path / "k" / "metrics.jsonl").read_text().splitlines()) == 4
+    # a finished run resumes to nothing
+    done = Trainer(LineTask(noise=0.1), cfg, _data(32, 0), _data(8, 1), tmp_path / "k")
+    assert done.fit(resume=True).epochs_run == 4 and done.global_step == full.global_step
+
+
+def test_same_seed_same_weights(tmp_path):
+    a = Trainer(LineTask(noise=0.1), _cfg(epochs=2), _data(32, 0), None, tmp_path / "a")
+    b = Trainer(LineTask(noise=0.1), _cfg(epochs=2), _data(32, 0), None, tmp_path / "b")
+    with pytest.warns(UserWarning, match="no validation set"):
+        a.fit()
+    with pytest.warns(UserWarning):
+        b.fit()
+    assert torch.equal(a.task.model.weight, b.task.model.weight)
+
+
+def test_resume_refuses_missing_corrupt_or_foreign_state(tmp_path):
+    t = Trainer(LineTask(), _cfg(epochs=1), _data(8, 0), None, tmp_path)
+    with pytest.raises(OrchardNavError, match="nothing to resume"):
+        t.load_resume()
+    (tmp_path / RESUME_FILE).write_bytes(b"not a checkpoint")
+    with pytest.raises(OrchardNavError, match="corrupt"):
+        t.load_resume()
+    other = LineTask()
+    other.model_name = "other"
+    Trainer(other, _cfg(epochs=1), _data(8, 0), _data(8, 1), tmp_path).fit()
+    with pytest.raises(OrchardNavError, match="'other' run"):
+        t.load_resume()
+
+
+def test_nonfinite_loss_is_a_clear_error(tmp_path):
+    bad = TensorDataset(torch.full((4, 1), math.inf), torch.zeros(4))
+    with pytest.raises(OrchardNavError, match="loss became"), pytest.warns(UserWarning):
+        Trainer(LineTask(), _cfg(epochs=1), bad, None, tmp_path).fit()
+
+
+def test_config_validation_shows_the_bad_value():
+    with pytest.raises(ValueError, match="-3"):
+        TrainerConfig(batch_size=-3)
+    with pytest.raises(ValueError, match="gpu"):
+        TrainerConfig(device="gpu")
+    with pytest.raises(ValueError, match="1.5"):
+        TrainerConfig(val_fraction=1.5)
+
+
+def test_resolve_device():
+    assert resolve_device("cpu").type == "cpu"
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(OrchardNavError, match="no CUDA"):
+            resolve_device("cuda")
