@@ -87,3 +87,12 @@ def test_load_controller_from_a_run_folder(tmp_path):
     assert isinstance(loaded, VAEController)
     obs = _obs(48, 64)
     assert loaded.select_action(obs) == ctrl.select_action(obs)
+
+
+def test_resize_matches_the_training_frame_cache():
+    from orchardnav.data.cache import resize_frame
+
+    image = _obs(480, 640, seed=5)[OBS_IMAGE]
+    ctrl = VAEController()
+    want = torch.from_numpy(resize_frame(image, 128)).float() / 255.0 * 2 - 1
+    assert torch.equal(ctrl.preprocess(image)[0], want)

@@ -13,13 +13,14 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE, OBS_STATE
 from orchardnav.models import registry
 from orchardnav.models.policy import LatentPolicy, PolicyConfig
-from orchardnav.models.vae import VAE, Encoder, VAEConfig, resize_images, to_model_range
+from orchardnav.models.vae import VAE, Encoder, VAEConfig, to_model_range
 
 
 @dataclass(frozen=True)
@@ -71,10 +72,14 @@ class VAEController(nn.Module):
         """uint8 (H, W, 3) frame, any size → (1, 3, S, S) in [-1, 1] on the weights' device."""
         if image.ndim != 3 or image.shape[2] != 3:
             raise ValueError(f"expected an (H, W, 3) image, got shape {image.shape}")
-        x = torch.from_numpy(np.ascontiguousarray(image)).to(self.device)
-        x = x.permute(2, 0, 1).unsqueeze(0).float() / 255.0  # (1, 3, H, W) in [0, 1]
-        x = resize_images(x, self.cfg.vae.image_size)  # (1, 3, S, S)
-        return to_model_range(x)
+        x = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)[None]  # (1, 3, H, W)
+        size = self.cfg.vae.image_size
+        if x.shape[-2:] != (size, size):
+            # uint8 bilinear + antialias on the CPU: the very resize the training frames had
+            # (orchardnav.data.cache.resize_frame), so the policy sees what it was fitted on.
+            x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True,
+                              align_corners=False)  # (1, 3, S, S) uint8
+        return to_model_range(x.to(self.device))  # (1, 3, S, S) in [-1, 1]
 
     def reset(self) -> None:
         """No memory between ticks: nothing to forget."""

@@ -1,0 +1,308 @@
+"""Fit the latent policy on the pilot's demonstrations through a frozen VAE encoder.
+
+``train_policy(vae_run, data, out)`` → a run folder whose ``model.safetensors`` is the whole
+`VAEController` (the VAE run's encoder, untouched, + the fitted policy + the state
+normalisation), so ``load_controller(out)`` flies without the VAE run.
+
+Two paths, same loss (MSE to the pilot's command, paper Eq. 2):
+
+* ``precompute_latents=True`` (default, fast): the encoder is frozen, so μ and log σ² are
+  computed once for every demonstration frame and for its mirror image; each step then draws
+  the flip per sample, mirrors the state, negates the command and samples z ~ N(μ, σ²)
+  (the authors sampled z in policy training). Colour jitter is not applied on this path.
+* ``precompute_latents=False``: every step augments the frames fully (jitter + flip) and runs
+  the frozen encoder on them.
+
+At validation and at inference the latent is μ.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from orchardnav.config import to_dict
+from orchardnav.data.augment import AugmentConfig, augment_batch
+from orchardnav.errors import OrchardNavError
+from orchardnav.keys import AGENT, PILOT, STATE_FLIP_SIGN
+from orchardnav.models.checkpoint import (
+    WEIGHTS_FILE,
+    Provenance,
+    RunConfig,
+    load_model,
+    save_weights,
+)
+from orchardnav.models.policy import LatentPolicy, PolicyConfig, policy_loss
+from orchardnav.models.vae import VAE, reparameterize, to_model_range
+from orchardnav.models.vae_controller import VAEController, VAEControllerConfig
+from orchardnav.train.common import finish_run, open_dataset, split, start_run
+from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask, resolve_device
+
+log = logging.getLogger(__name__)
+
+LABELS = ("command", "pilot_command")
+
+
+@dataclass(frozen=True)
+class PolicyTrainConfig:
+    """How to fit the latent policy; the defaults are the paper's / the authors'."""
+
+    model: PolicyConfig = field(default_factory=PolicyConfig)
+    """Policy sizes; ``latent_dim`` is taken from the VAE run."""
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    """Optimiser, schedule, early stopping, device."""
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    """Augmentation of the demonstration frames (only ``flip_p`` on the precomputed path)."""
+    sample_latent: bool = True
+    """Train on z ~ N(μ, σ²) rather than μ (the authors sampled)."""
+    precompute_latents: bool = True
+    """Encode every frame (and its mirror) once, then train the MLP on latents (fast path)."""
+    controlled_by: str = PILOT
+    """Ticks to learn from: ``pilot`` (the paper: only the pilot's), ``agent`` or ``all``."""
+    label: str = "command"
+    """Target column: ``command`` (what flew) or ``pilot_command``."""
+    shuffle_commands: bool = False
+    """Control experiment: permute the training commands across samples (breaks the link)."""
+
+    def __post_init__(self) -> None:
+        if self.controlled_by not in (PILOT, AGENT, "all"):
+            raise ValueError(
+                f"controlled_by must be 'pilot', 'agent' or 'all', got {self.controlled_by!r}"
+            )
+        if self.label not in LABELS:
+            raise ValueError(f"label must be one of {LABELS}, got {self.label!r}")
+
+
+class LatentBatch(NamedTuple):
+    """A prepared policy batch."""
+
+    mu: torch.Tensor
+    """(B, L) posterior mean of each (possibly mirrored) frame."""
+    logvar: torch.Tensor
+    """(B, L) posterior log variance."""
+    state: torch.Tensor
+    """(B, 6) raw state, mirrored where the frame is."""
+    command: torch.Tensor
+    """(B,) target command, negated where the frame is mirrored."""
+
+
+class LatentSet(Dataset):
+    """Precomputed latents of the frames and their mirrors, with states and commands.
+
+    Items: (mu (V, L), logvar (V, L), state (6,), command ()) with V = 2 (original, mirror)
+    or 1 (original only).
+    """
+
+    def __init__(self, mu, logvar, state, command) -> None:
+        self.mu, self.logvar, self.state, self.command = mu, logvar, state, command
+
+    def __len__(self) -> int:
+        return self.state.shape[0]
+
+    def __getitem__(self, i: int):
+        return self.mu[i], self.logvar[i], self.state[i], self.command[i]
+
+
+@torch.no_grad()
+def encode_demonstrations(
+    encoder: torch.nn.Module,
+    demos: Dataset,
+    device: torch.device,
+    mirror: bool,
+    batch_size: int = 256,
+    num_workers: int = 0,
+    amp: torch.dtype | None = None,
+    progress: bool = False,
+) -> LatentSet:
+    """μ, log σ² of every demonstration frame (and of its mirror image when ``mirror``)."""
+    from tqdm.auto import tqdm
+
+    encoder.eval()
+    mus, logvars, states, commands = [], [], [], []
+    loader = DataLoader(demos, batch_size=batch_size, shuffle=False, num_workers=num_workers,
+                        pin_memory=device.type == "cuda")
+    for sample in tqdm(loader, desc="encode", disable=not progress, leave=False):
+        x = to_model_range(sample.image.to(device, non_blocking=True))  # (B, 3, S, S)
+        views = [x, x.flip(-1)] if mirror else [x]
+        with torch.autocast(device.type, dtype=amp) if amp else _null():
+            out = [encoder(v) for v in views]
+        mus.append(torch.stack([m.float() for m, _ in out], dim=1).cpu())  # (B, V, L)
+        logvars.append(torch.stack([lv.float() for _, lv in out], dim=1).cpu())
+        states.append(sample.state.float())
+        commands.append(sample.command.float())
+    return LatentSet(torch.cat(mus), torch.cat(logvars), torch.cat(states), torch.cat(commands))
+
+
+def _null():
+    import contextlib
+
+    return contextlib.nullcontext()
+
+
+class PolicyTask(TrainTask):
+    """The policy's hooks; ``model`` is the whole controller, only its policy is trained."""
+
+    model_name = "vae_controller"
+
+    def __init__(self, model: VAEController, cfg: PolicyTrainConfig) -> None:
+        self.model = model
+        self.cfg = cfg
+        for p in model.encoder.parameters():
+            p.requires_grad_(False)
+
+    def trainable_parameters(self):
+        return list(self.model.policy.parameters())
+
+    def set_mode(self, train: bool) -> None:
+        self.model.eval()  # the encoder stays in eval mode: frozen batch-norm statistics
+        self.model.policy.train(train)
+
+    def prepare_batch(self, batch: Any, train: bool, rng: torch.Generator) -> LatentBatch:
+        device = self.model.device
+        if self.cfg.precompute_latents:
+            mu, logvar, state, command = (t.to(device, non_blocking=True) for t in batch)
+            b, views = mu.shape[0], mu.shape[1]
+            if train and views == 2 and self.cfg.augment.flip_p > 0:
+                flip = torch.rand(b, generator=rng, device=rng.device).to(device)
+                flip = flip < self.cfg.augment.flip_p  # (B,)
+            else:
+                flip = torch.zeros(b, dtype=torch.bool, device=device)
+            pick = flip.long().view(b, 1, 1).expand(b, 1, mu.shape[2])
+            mu = mu.gather(1, pick).squeeze(1)  # (B, L)
+            logvar = logvar.gather(1, pick).squeeze(1)
+            sign = torch.tensor(STATE_FLIP_SIGN, dtype=state.dtype, device=device)
+            state = torch.where(flip.view(b, 1), state * sign, state)
+            command = torch.where(flip, -command, command)
+            return LatentBatch(mu, logvar, state, command)
+        image = batch.image.to(device, non_blocking=True)
+        state = batch.state.to(device, non_blocking=True)
+        command = batch.command.to(device, non_blocking=True)
+        if train:
+            x, state, command = augment_batch(image, state, command, self.cfg.augment, rng)
+        else:
+            x = image.float() / 255.0
+        with torch.no_grad():
+            mu, logvar = self.model.encoder(to_model_range(x))
+        return LatentBatch(mu.float(), logvar.float(), state, command)
+
+    def losses(self, batch: LatentBatch, train: bool, rng: torch.Generator) -> dict:
+        z = batch.mu
+        if train and self.cfg.sample_latent:
+            z = reparameterize(batch.mu, batch.logvar, rng)
+        return policy_loss(self.model.policy(z, batch.state), batch.command)
+
+    def save_best(self, out_dir: Path) -> None:
+        save_weights(self.model, out_dir / WEIGHTS_FILE, self.model_name)
+
+
+def _demonstrations(ds, ids, cfg: PolicyTrainConfig, size, max_iteration, cache_dir):
+    from orchardnav.data.torch import Demonstrations
+
+    return Demonstrations(
+        ds, ids, size=size,
+        controlled_by=None if cfg.controlled_by == "all" else cfg.controlled_by,
+        max_iteration=max_iteration, label=cfg.label, cache_dir=cache_dir,
+        progress=cfg.trainer.progress,
+    )
+
+
+def train_policy(
+    vae_run: str | Path,
+    data: Any,
+    out_dir: str | Path,
+    cfg: PolicyTrainConfig | None = None,
+    max_iteration: int | None = None,
+    episodes: list[int] | None = None,
+    resume: bool = False,
+    cache_dir: str | Path | None = None,
+) -> Path:
+    """Fit the latent policy on the demonstrations in ``data`` through ``vae_run``'s encoder.
+
+    Args:
+        vae_run: a ``train vae`` run folder.
+        data: a flight dataset path or `FlightDataset`.
+        out_dir: the run folder to write (or to resume).
+        cfg: settings (default: the paper's).
+        max_iteration: use demonstrations of imitation iterations ≤ this (default all).
+        episodes: episode ids to use (default all); split by episode into train/val.
+        resume: continue a killed run in ``out_dir`` where it stopped.
+        cache_dir: where the resized-frame cache lives (default inside the dataset).
+
+    Returns:
+        ``out_dir``; ``load_controller(out_dir)`` gives the controller with the lowest
+        validation loss.
+    """
+    cfg = cfg or PolicyTrainConfig()
+    out_dir = Path(out_dir)
+    tcfg = cfg.trainer
+    device = resolve_device(tcfg.device)
+    vae: VAE = load_model(vae_run, model="vae", device=str(device))
+    policy_cfg = dataclasses.replace(cfg.model, latent_dim=vae.cfg.latent_dim)
+    cfg = dataclasses.replace(cfg, model=policy_cfg)
+    ctrl_cfg = VAEControllerConfig(vae.cfg, policy_cfg)
+    run_cfg = RunConfig(
+        "vae_controller", to_dict(ctrl_cfg), to_dict(cfg),
+        extra={"vae_run": str(Path(vae_run).resolve()), "max_iteration": max_iteration},
+    )
+    ds = open_dataset(data)
+    if resume:
+        prov = start_run(out_dir, run_cfg, cfg, Provenance(), resume=True)
+        train_ids, val_ids = list(prov.train_episodes), list(prov.val_episodes)
+        max_iteration = prov.max_iteration
+    else:
+        train_ids, val_ids = split(ds, tcfg.val_fraction, tcfg.seed, episodes)
+        prov = Provenance(
+            dataset=str(Path(ds.root).resolve()), train_episodes=tuple(train_ids),
+            val_episodes=tuple(val_ids), parent=str(Path(vae_run).resolve()),
+            max_iteration=max_iteration,
+        )
+        prov = start_run(out_dir, run_cfg, cfg, prov, resume=False)
+
+    size = vae.cfg.image_size
+    train_demos = _demonstrations(ds, train_ids, cfg, size, max_iteration, cache_dir)
+    val_demos = (
+        _demonstrations(ds, val_ids, cfg, size, max_iteration, cache_dir) if val_ids else None
+    )
+    if len(train_demos) == 0:
+        raise OrchardNavError(
+            f"{ds.root}: no {cfg.controlled_by} demonstrations in the training episodes "
+            f"{train_ids} (max_iteration={max_iteration})"
+        )
+    prov = dataclasses.replace(prov, n_train=len(train_demos), n_val=len(val_demos or ()))
+    finish_run(out_dir, prov)
+    log.info("policy: %d training demonstrations, %d validation", prov.n_train, prov.n_val)
+
+    torch.manual_seed(tcfg.seed)
+    ctrl = VAEController.from_parts(vae, LatentPolicy(policy_cfg)).to(device)
+    mirror = cfg.augment.flip_p > 0
+    ctrl.policy.normalizer.fit(train_demos.states, mirror=mirror)
+
+    train_set: Dataset = train_demos
+    val_set: Dataset | None = val_demos
+    if cfg.precompute_latents:
+        from orchardnav.train.trainer import amp_dtype
+
+        amp = amp_dtype(device, tcfg.amp)
+        workers = max(tcfg.num_workers, 0)
+        train_set = encode_demonstrations(ctrl.encoder, train_demos, device, mirror,
+                                          num_workers=workers, amp=amp, progress=tcfg.progress)
+        if val_demos is not None and len(val_demos):
+            val_set = encode_demonstrations(ctrl.encoder, val_demos, device, False,
+                                            num_workers=workers, amp=amp, progress=tcfg.progress)
+    if cfg.shuffle_commands:
+        g = torch.Generator().manual_seed(tcfg.seed + 1)
+        if isinstance(train_set, LatentSet):
+            train_set.command = train_set.command[torch.randperm(len(train_set), generator=g)]
+        else:
+            train_demos.commands = train_demos.commands[
+                torch.randperm(len(train_demos), generator=g)
+            ]
+    task = PolicyTask(ctrl, cfg)
+    Trainer(task, tcfg, train_set, val_set, out_dir).fit(resume=resume)
+    return out_dir

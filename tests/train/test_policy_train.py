@@ -1,0 +1,128 @@
+"""train_policy on a tiny recorded dataset through a tiny VAE: both paths, filters, resume."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from train_helpers import bar_frame, tiny_policy_cfg
+
+from orchardnav.errors import OrchardNavError
+from orchardnav.keys import OBS_IMAGE, OBS_STATE
+from orchardnav.models.checkpoint import load_model, read_provenance, read_run_config
+from orchardnav.models.controller import Controller
+from orchardnav.models.vae_controller import VAEController
+from orchardnav.train import load_controller, train_policy
+from orchardnav.train.policy import PolicyTrainConfig
+
+torch.set_num_threads(1)
+
+
+def _weights(run):
+    return load_model(run).state_dict()
+
+
+@pytest.fixture(scope="module")
+def policy_run(vae_run, tiny_dataset, tmp_path_factory):
+    return train_policy(vae_run, tiny_dataset, tmp_path_factory.mktemp("p") / "pol",
+                        tiny_policy_cfg(epochs=3))
+
+
+def test_policy_run_is_a_self_contained_controller(policy_run, vae_run):
+    ctrl = load_controller(policy_run)
+    assert isinstance(ctrl, VAEController) and isinstance(ctrl, Controller)
+    # the encoder is the VAE run's, untouched
+    vae = load_model(vae_run, "vae")
+    for k, v in vae.encoder.state_dict().items():
+        assert torch.equal(ctrl.encoder.state_dict()[k], v), k
+    rng = np.random.default_rng(0)
+    obs = {OBS_IMAGE: bar_frame(0.3, rng), OBS_STATE: np.zeros(6, np.float32)}
+    assert -1.0 <= ctrl.select_action(obs) <= 1.0
+    # normalisation statistics are in the checkpoint, taken over mirrored states too
+    norm = ctrl.policy.normalizer
+    assert abs(float(norm.mean[0])) < 1e-6 and float(norm.mean[5]) == pytest.approx(1.8)
+    prov = read_provenance(policy_run)
+    assert prov.parent == str(vae_run.resolve())
+    # pilot ticks only: 12 of 16 per episode
+    assert prov.n_train == 12 * len(prov.train_episodes)
+    cfg = read_run_config(policy_run, "vae_controller")
+    assert cfg.model_config["policy"]["latent_dim"] == 8  # taken from the VAE
+
+
+def test_max_iteration_keeps_earlier_demonstrations(vae_run, tiny_dataset, tmp_path):
+    out = train_policy(vae_run, tiny_dataset, tmp_path / "p0", tiny_policy_cfg(epochs=1),
+                       max_iteration=0)
+    prov = read_provenance(out)
+    n_iter0 = sum(1 for e in prov.train_episodes if e % 2 == 0)
+    assert prov.max_iteration == 0 and prov.n_train == 12 * n_iter0
+
+
+@pytest.mark.parametrize("precompute", [True, False])
+def test_seeded_and_fits_the_training_commands(vae_run, tiny_dataset, tmp_path, precompute):
+    # μ of a barely trained 8-d VAE is faint next to σ ≈ 1, so fit on μ here
+    cfg = tiny_policy_cfg(epochs=30, val_fraction=0.0, precompute_latents=precompute, lr=1e-2,
+                          sample_latent=False)
+    with pytest.warns(UserWarning, match="no validation set"):
+        a = train_policy(vae_run, tiny_dataset, tmp_path / "a", cfg)
+    with pytest.warns(UserWarning):
+        b = train_policy(vae_run, tiny_dataset, tmp_path / "b", cfg)
+    wa, wb = _weights(a), _weights(b)
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    import json
+
+    lines = [json.loads(x) for x in (a / "metrics.jsonl").read_text().splitlines()]
+    assert lines[-1]["train_mse"] < 0.6 * lines[0]["train_mse"]
+
+
+def test_shuffled_commands_give_other_weights(vae_run, tiny_dataset, tmp_path):
+    plain = train_policy(vae_run, tiny_dataset, tmp_path / "a", tiny_policy_cfg(epochs=1))
+    shuf = train_policy(vae_run, tiny_dataset, tmp_path / "b",
+                        tiny_policy_cfg(epochs=1, shuffle_commands=True))
+    wa, wb = _weights(plain), _weights(shuf)
+    assert not torch.equal(wa["policy.mlp.0.weight"], wb["policy.mlp.0.weight"])
+
+
+def test_resume_after_a_kill_matches(vae_run, tiny_dataset, tmp_path):
+    cfg = tiny_policy_cfg(epochs=3)
+    full = train_policy(vae_run, tiny_dataset, tmp_path / "full", cfg)
+    short = train_policy(vae_run, tiny_dataset, tmp_path / "k", tiny_policy_cfg(epochs=1))
+    # pretend the 3-epoch run was killed after its first epoch: same config on disk, resume
+    import yaml
+
+    from orchardnav.config import to_dict
+    from orchardnav.models.checkpoint import CONFIG_FILE
+
+    doc = yaml.safe_load((short / CONFIG_FILE).read_text())
+    doc["train"]["trainer"] = to_dict(cfg.trainer)
+    (short / CONFIG_FILE).write_text(yaml.safe_dump(doc))
+    state = torch.load(short / "resume.pt", weights_only=True)
+    state["finished"] = False
+    torch.save(state, short / "resume.pt")
+    train_policy(vae_run, tiny_dataset, short, cfg, resume=True)
+    wf, wk = _weights(full), _weights(short)
+    assert all(torch.equal(wf[k], wk[k]) for k in wf)
+
+
+def test_wrong_runs_fail_clearly(vae_run, policy_run, tiny_dataset, tmp_path):
+    with pytest.raises(OrchardNavError, match="expected a 'vae' run"):
+        train_policy(policy_run, tiny_dataset, tmp_path / "x", tiny_policy_cfg())
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "config.yaml").write_text((vae_run / "config.yaml").read_text())
+    (tmp_path / "broken" / "model.safetensors").write_bytes(b"\x01\x02garbage")
+    with pytest.raises(OrchardNavError, match="not a readable safetensors"):
+        train_policy(tmp_path / "broken", tiny_dataset, tmp_path / "y", tiny_policy_cfg())
+    with pytest.raises(OrchardNavError, match="does not fly"):
+        load_controller(vae_run)
+
+
+def test_no_demonstrations_is_an_error(vae_run, tiny_dataset, tmp_path):
+    with pytest.raises(OrchardNavError, match="no agent demonstrations|no .* demonstrations"):
+        train_policy(vae_run, tiny_dataset, tmp_path / "p",
+                     tiny_policy_cfg(controlled_by="agent"), max_iteration=-1)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="'human'"):
+        PolicyTrainConfig(controlled_by="human")
+    with pytest.raises(ValueError, match="'steer'"):
+        PolicyTrainConfig(label="steer")
