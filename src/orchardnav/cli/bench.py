@@ -16,3 +16,21 @@ def emit(result: dict, as_json: bool) -> None:
     else:
         for key, value in result.items():
             print(f"{key}: {value}")
+
+
+@app.command("train")
+def train(
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON line."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
+    image_size: int = typer.Option(128, "--image-size", help="VAE input side, px."),
+    vae_batch: int = typer.Option(32, "--vae-batch", help="Images per VAE step."),
+    policy_batch: int = typer.Option(128, "--policy-batch", help="Samples per policy step."),
+    vae_steps: int = typer.Option(5, "--vae-steps", help="Timed VAE steps."),
+    policy_steps: int = typer.Option(50, "--policy-steps", help="Timed policy steps."),
+) -> None:
+    """Training throughput: VAE images/s, policy samples/s (latent fast path and full path)."""
+    from orchardnav.bench.train import bench_train
+
+    emit(bench_train(device=device, image_size=image_size, vae_batch=vae_batch,
+                     policy_batch=policy_batch, vae_steps=vae_steps,
+                     policy_steps=policy_steps), as_json)

@@ -19,11 +19,12 @@ app = typer.Typer(
 
 
 def _register() -> None:
-    from orchardnav.cli import bench, data, sim, world
+    from orchardnav.cli import bench, data, sim, train, world
 
     app.add_typer(world.app, name="world")
     app.add_typer(sim.app, name="sim")
     app.add_typer(data.app, name="data")
+    app.add_typer(train.app, name="train")
     app.add_typer(bench.app, name="bench")
     app.command("demo")(sim.demo)
 
