@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from orchardnav.data.cache import resize_frame
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE, OBS_STATE, STATE_DIM
 from orchardnav.models.controller import Controller
@@ -116,7 +117,7 @@ def test_controller_flies_in_inference_mode() -> None:
     assert not net.training
     assert actions[0] == actions[1] == actions[2]  # no dropout noise
     with torch.no_grad():
-        x = net.prepare(torch.from_numpy(obs[OBS_IMAGE]).permute(2, 0, 1)[None])
+        x = net.prepare(torch.from_numpy(resize_frame(obs[OBS_IMAGE], 128))[None])
         expected = float(net.eval()(x).steering[0])
     assert actions[0] == pytest.approx(expected, abs=1e-5)  # running BN statistics
     with pytest.raises(OrchardNavError, match="uint8"):

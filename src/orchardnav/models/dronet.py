@@ -40,7 +40,9 @@ from orchardnav.keys import OBS_IMAGE
 from orchardnav.models import registry
 
 NAME = "dronet"
-"""Registry name of the ResNet-8 (retrained and pre-trained share the architecture)."""
+"""Registry name of the retrained ResNet-8 (128×128 RGB, tanh yaw-rate output)."""
+PRETRAINED_NAME = "dronet-pretrained"
+"""Registry name of the original network (Keras weights), optionally fine-tuned."""
 
 BN_EPS = 1e-3
 """Keras' BatchNormalization ε (the original weights' running variance assumes it)."""
@@ -136,10 +138,19 @@ class DroNetConfig:
         return self.widths[2] * self.feature_side**2
 
 
-PRETRAINED_CONFIG = DroNetConfig(
-    in_channels=1, image_size=200, steering_tanh=False, collision_head=True, input_mode=GRAY
-)
-"""The original DroNet: 200×200 grayscale, linear steering, collision head."""
+@dataclass(frozen=True)
+class PretrainedDroNetConfig(DroNetConfig):
+    """The original DroNet: 200×200 grayscale, linear steering, collision head."""
+
+    in_channels: int = 1
+    image_size: int = 200
+    steering_tanh: bool = False
+    collision_head: bool = True
+    input_mode: str = GRAY
+
+
+PRETRAINED_CONFIG = PretrainedDroNetConfig()
+"""The architecture the original Keras weights fit."""
 
 
 class DroNetOutput(NamedTuple):
@@ -288,8 +299,9 @@ class DroNetController:
     """The ResNet-8 behind the `Controller` protocol, always in eval mode.
 
     Eval mode means dropout off and batch norm on its running statistics. The frame is first
-    resized to ``frame_size`` (the dataset's image size, what the network was trained on),
-    then prepared by `DroNet.prepare`, so flying sees what training saw.
+    resized to ``frame_size`` exactly as the dataset's training frames are
+    (`orchardnav.data.cache.resize_frame`), then prepared by `DroNet.prepare`, so flying sees
+    what training saw.
     """
 
     def __init__(
@@ -305,7 +317,7 @@ class DroNetController:
     @torch.no_grad()
     def predict(self, obs: Mapping[str, np.ndarray]) -> DroNetOutput:
         """The raw network outputs for this tick's frame, each (1,)."""
-        from orchardnav.models.vae import resize_images
+        from orchardnav.data.cache import resize_frame
 
         if self.model.training:
             self.model.eval()
@@ -314,9 +326,8 @@ class DroNetController:
             raise OrchardNavError(
                 f"expected a uint8 (H, W, 3) RGB frame, got {image.dtype} {image.shape}"
             )
-        x = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)[None]
-        x = resize_images(x.float() / 255.0, self.frame_size)  # (1, 3, F, F) in [0, 1]
-        return self.model(self.model.prepare(x))
+        frame = resize_frame(image, self.frame_size)  # (3, F, F) uint8, as the dataset's
+        return self.model(self.model.prepare(torch.from_numpy(frame)[None]))
 
     def select_action(self, obs: Mapping[str, np.ndarray]) -> float:
         """The command for this tick, in [-1, 1]."""
@@ -328,12 +339,14 @@ def load_dronet_controller(run_dir: str | Path, device: str = "cpu") -> DroNetCo
     from orchardnav.config import from_dict
     from orchardnav.models.checkpoint import load_model, read_run_config
 
-    model = load_model(run_dir, model=NAME, device=device)
+    run = read_run_config(run_dir)
+    if run.model not in (NAME, PRETRAINED_NAME):
+        raise OrchardNavError(f"{run_dir}: a {run.model!r} run, expected a DroNet run")
+    model = load_model(run_dir, model=run.model, device=device)
     if not isinstance(model, DroNet):
         raise OrchardNavError(f"{run_dir}: expected a DroNet, got {type(model).__name__}")
-    extra = read_run_config(run_dir, NAME).extra
-    steering = from_dict(SteeringMap, extra.get("steering", {}))
-    return DroNetController(model, steering, frame_size=int(extra.get("frame_size", 128)))
+    steering = from_dict(SteeringMap, run.extra.get("steering", {}))
+    return DroNetController(model, steering, frame_size=int(run.extra.get("frame_size", 128)))
 
 
 registry.register_model(
@@ -341,5 +354,12 @@ registry.register_model(
     DroNetConfig,
     DroNet,
     load_controller=load_dronet_controller,
-    description="baseline2: DroNet ResNet-8 (retrained, or the original Keras weights)",
+    description="baseline2: DroNet ResNet-8 retrained on 128×128 RGB with a tanh yaw-rate output",
+)
+registry.register_model(
+    PRETRAINED_NAME,
+    PretrainedDroNetConfig,
+    DroNet,
+    load_controller=load_dronet_controller,
+    description="baseline2 (pre-trained): the original DroNet Keras weights, 200×200 grayscale",
 )

@@ -171,7 +171,7 @@ def fit_ridge(
 
 
 def prepare_frame(image: np.ndarray, size: int) -> np.ndarray:
-    """Any uint8 (H, W, 3) RGB frame → uint8 (size, size, 3), resized as the VAE controller does."""
+    """Any uint8 (H, W, 3) RGB frame → uint8 (size, size, 3), resized as the dataset's frames."""
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise OrchardNavError(
@@ -179,11 +179,9 @@ def prepare_frame(image: np.ndarray, size: int) -> np.ndarray:
         )
     if image.shape[:2] == (size, size):
         return image
-    from orchardnav.models.vae import resize_images
+    from orchardnav.data.cache import resize_frame
 
-    x = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)[None].float()
-    x = resize_images(x, size)[0]  # (3, size, size), 0..255
-    return x.round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0).numpy()
+    return np.ascontiguousarray(resize_frame(image, size).transpose(1, 2, 0))
 
 
 class Ross2013Controller:
