@@ -1,0 +1,163 @@
+"""Fitting the baselines on a tiny recorded dataset; their run folders fly as controllers."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from train_helpers import bar_frame, fast_trainer
+
+from orchardnav.data.reader import FlightDataset
+from orchardnav.data.torch import Demonstrations
+from orchardnav.errors import OrchardNavError
+from orchardnav.keys import OBS_IMAGE, OBS_STATE, STATE_DIM
+from orchardnav.models.checkpoint import read_provenance, read_run_config
+from orchardnav.models.controller import Controller
+from orchardnav.models.dronet import DroNetConfig, DroNetController, SteeringMap
+from orchardnav.models.features import Ross2013FeatureConfig, frame_features
+from orchardnav.models.keras_dronet import WEIGHTS_ENV, load_keras_dronet
+from orchardnav.models.registry import load_controller
+from orchardnav.models.ross2013 import Ross2013Config, Ross2013Controller
+from orchardnav.train.baselines import (
+    DroNetTrainConfig,
+    PretrainedDroNetTrainConfig,
+    Ross2013TrainConfig,
+    demonstration_features,
+    train_baseline,
+)
+
+torch.set_num_threads(1)
+
+WEIGHTS = Path(
+    os.environ.get(
+        WEIGHTS_ENV,
+        Path(__file__).parents[2].parent / "shared/pretrained/dronet/model_weights.h5",
+    )
+)
+needs_weights = pytest.mark.skipif(
+    not WEIGHTS.is_file(),
+    reason=f"DroNet Keras weights not found at {WEIGHTS} (set ${WEIGHTS_ENV})",
+)
+ROSS_FEATURES = Ross2013FeatureConfig(image_size=64, grid=(2, 2), flow_levels=1)
+
+
+def _obs(pos: float, seed: int = 0) -> dict:
+    return {
+        OBS_IMAGE: bar_frame(pos, np.random.default_rng(seed)),
+        OBS_STATE: np.zeros(STATE_DIM, np.float32),
+    }
+
+
+def _ross_cfg(**kw) -> Ross2013TrainConfig:
+    base = dict(
+        model=Ross2013Config(ROSS_FEATURES),
+        alphas=(1.0, 100.0, 1e4),
+        cv_folds=3,
+        val_fraction=0.25,
+        progress=False,
+    )
+    base.update(kw)
+    return Ross2013TrainConfig(**base)
+
+
+def test_ross2013_flow_uses_the_previous_tick_whoever_flew_it(tiny_dataset) -> None:
+    ds = FlightDataset(tiny_dataset)
+    demos = Demonstrations(ds, [0], size=64, progress=False)  # pilot ticks: 3 of every 4
+    feats, groups = demonstration_features(demos, Ross2013Config(ROSS_FEATURES))
+    assert feats.shape == (12, ROSS_FEATURES.dim) and set(groups) == {0}
+    i = next(k for k in range(len(demos)) if demos.index(k)[1] == 4)  # tick 3 was the agent's
+    frames = demos.cache.frames(0)
+    now, prev = (np.asarray(frames[t]).transpose(1, 2, 0) for t in (4, 3))
+    np.testing.assert_allclose(feats[i], frame_features(now, prev, ROSS_FEATURES))
+    first = feats[[k for k in range(len(demos)) if demos.index(k)[1] == 0][0]]
+    assert np.all(first.reshape(4, -1)[:, -5:] == 0.0)  # first tick: no flow
+
+
+def test_ross2013_run_fits_and_flies(tiny_dataset, tmp_path) -> None:
+    run = train_baseline("ross2013", tiny_dataset, tmp_path / "ross", _ross_cfg())
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["alpha"] in (1.0, 100.0, 1e4) and metrics["n_features"] == ROSS_FEATURES.dim
+    assert metrics["val_mse"] < 0.1  # the commands vary by ≈ 0.21: it reads the bar
+    prov = read_provenance(run)
+    assert prov.n_train == 12 * len(prov.train_episodes) and prov.n_val > 0
+    ctrl = load_controller(run)
+    assert isinstance(ctrl, Ross2013Controller) and isinstance(ctrl, Controller)
+    ctrl.reset()
+    left, right = ctrl.select_action(_obs(0.2)), ctrl.select_action(_obs(0.8))
+    assert -1.0 <= right < left <= 1.0  # bar on the left → turn right (negative)
+    with pytest.raises(OrchardNavError, match="already holds a run"):
+        train_baseline("ross2013", tiny_dataset, run, _ross_cfg())
+    with pytest.raises(OrchardNavError, match="nothing to resume"):
+        train_baseline("ross2013", tiny_dataset, tmp_path / "r2", _ross_cfg(), resume=True)
+
+
+def _dronet_cfg(epochs: int = 2) -> DroNetTrainConfig:
+    return DroNetTrainConfig(
+        model=DroNetConfig(image_size=32, widths=(4, 8, 8)),
+        trainer=fast_trainer(epochs=epochs),
+        frame_size=32,
+    )
+
+
+def test_dronet_run_trains_with_the_policy_trainer_and_flies(tiny_dataset, tmp_path) -> None:
+    run = train_baseline("dronet", tiny_dataset, tmp_path / "dronet", _dronet_cfg())
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    assert len(lines) == 2 and "val_mse" in json.loads(lines[-1])
+    cfg = read_run_config(run, "dronet")
+    assert cfg.extra["frame_size"] == 32 and cfg.model_config["image_size"] == 32
+    ctrl = load_controller(run)
+    assert isinstance(ctrl, DroNetController) and isinstance(ctrl, Controller)
+    assert not ctrl.model.training
+    a = ctrl.select_action(_obs(0.3))
+    assert -1.0 <= a <= 1.0 and a == ctrl.select_action(_obs(0.3))
+
+
+def test_resuming_a_finished_dronet_run_changes_nothing(tiny_dataset, tmp_path) -> None:
+    run = train_baseline("dronet", tiny_dataset, tmp_path / "d", _dronet_cfg(epochs=1))
+    before = load_controller(run).select_action(_obs(0.6))
+    train_baseline("dronet", tiny_dataset, run, _dronet_cfg(epochs=1), resume=True)
+    assert load_controller(run).select_action(_obs(0.6)) == before
+
+
+@needs_weights
+def test_pretrained_run_flies_the_converted_weights(tmp_path) -> None:
+    cfg = PretrainedDroNetTrainConfig(weights=str(WEIGHTS), steering=SteeringMap(gain=1.0))
+    run = train_baseline("dronet-pretrained", None, tmp_path / "pre", cfg)
+    assert read_provenance(run).parent == str(WEIGHTS.resolve())
+    ctrl = load_controller(run)
+    assert isinstance(ctrl, DroNetController)
+    direct = DroNetController(load_keras_dronet(WEIGHTS), SteeringMap(gain=1.0))
+    obs = _obs(0.4)
+    assert ctrl.select_action(obs) == pytest.approx(direct.select_action(obs), abs=1e-6)
+
+
+@needs_weights
+def test_pretrained_finetune_starts_from_the_keras_weights(tiny_dataset, tmp_path) -> None:
+    cfg = PretrainedDroNetTrainConfig(
+        weights=str(WEIGHTS),
+        finetune=True,
+        trainer=fast_trainer(epochs=1, batch_size=4, max_steps_per_epoch=1),
+    )
+    run = train_baseline("dronet-pretrained", tiny_dataset, tmp_path / "ft", cfg)
+    tuned = load_controller(run).model.state_dict()
+    orig = load_keras_dronet(WEIGHTS).state_dict()
+    diff = {k: float((tuned[k].double() - orig[k].double()).abs().max()) for k in orig}
+    assert max(diff.values()) > 0  # one Adam step moved the weights …
+    assert diff["stem.weight"] < 1e-2  # … a little, from the Keras ones
+
+
+def test_bad_baseline_requests_are_project_errors(tiny_dataset, tmp_path, monkeypatch) -> None:
+    monkeypatch.delenv(WEIGHTS_ENV, raising=False)
+    with pytest.raises(OrchardNavError, match="unknown baseline"):
+        train_baseline("resnet50", tiny_dataset, tmp_path / "x")
+    with pytest.raises(OrchardNavError, match="weights"):
+        train_baseline("dronet-pretrained", tiny_dataset, tmp_path / "y")
+    with pytest.raises(OrchardNavError, match="takes a"):
+        train_baseline("dronet", tiny_dataset, tmp_path / "z", _ross_cfg())
+    cfg = PretrainedDroNetTrainConfig(weights=str(tmp_path / "missing.h5"))
+    with pytest.raises(OrchardNavError, match="not found"):
+        train_baseline("dronet-pretrained", None, tmp_path / "w", cfg)
