@@ -34,3 +34,11 @@ def train(
     emit(bench_train(device=device, image_size=image_size, vae_batch=vae_batch,
                      policy_batch=policy_batch, vae_steps=vae_steps,
                      policy_steps=policy_steps), as_json)
+
+
+@app.command("data")
+def data(as_json: bool = typer.Option(False, "--json", help="Print one JSON line.")) -> None:
+    """Flight dataset: recorder ticks/s at 640×480, training-loader samples/s at 128×128."""
+    from orchardnav.bench.data import bench_data
+
+    emit(bench_data(), as_json)

@@ -1,0 +1,234 @@
+"""The flight dataset's on-disk schema: layout, version, tick records, episode metadata.
+
+A dataset is one directory (see ``docs/dataset-format.md``)::
+
+    dataset.json               format name and version
+    episodes/000007.json       one episode's metadata, status, image codec, tick count
+    ticks/000007.parquet       one episode's per-tick table (columnar; pandas/pyarrow)
+    frames/000007.bin          one episode's camera frames, encoded, concatenated
+    journal/000007.bin         fixed-size tick records of an episode still being written
+    cache/                     resized frames for training (derived; safe to delete)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from orchardnav.errors import OrchardNavError
+from orchardnav.keys import AGENT, PILOT, STATE_NAMES
+
+FORMAT_NAME = "orchardnav-flight-dataset"
+FORMAT_VERSION = 1
+"""On-disk version. Bump when a reader of the previous version would misread the new one."""
+
+DATASET_FILE = "dataset.json"
+EPISODES_DIR = "episodes"
+TICKS_DIR = "ticks"
+FRAMES_DIR = "frames"
+JOURNAL_DIR = "journal"
+CACHE_DIR = "cache"
+LOCK_FILE = ".lock"
+
+STATUS_RECORDING = "recording"
+"""Episode status while a recorder writes it (or after the recorder died mid-flight)."""
+STATUS_COMPLETE = "complete"
+"""Episode status after ``end_episode``."""
+STATUS_INCOMPLETE = "incomplete"
+"""Episode status after recovery: the recorder stopped before ``end_episode``."""
+
+CONTROLLERS: tuple[str, ...] = (AGENT, PILOT)
+"""``controlled_by`` values; the journal stores the index into this tuple."""
+
+CODECS: tuple[str, ...] = ("jpeg", "png", "raw")
+"""Frame codecs: ``jpeg`` (lossy, ~2 ms a 640×480 frame, ~10× smaller), ``png`` (lossless,
+slow to write), ``raw`` (uncompressed uint8 H×W×3, memory-mappable)."""
+
+STATE_COLUMNS: tuple[str, ...] = STATE_NAMES
+
+BASE_RECORD_FIELDS: list[tuple[str, Any]] = [
+    ("timestamp", "<f8"),
+    ("state", "<f4", (len(STATE_NAMES),)),
+    ("command", "<f4"),
+    ("controlled_by", "u1"),
+    ("pilot_command", "<f4"),
+    ("iteration", "<i4"),
+    ("frame_offset", "<u8"),
+    ("frame_nbytes", "<u4"),
+    ("frame_height", "<u2"),
+    ("frame_width", "<u2"),
+]
+"""Journal record of one tick, little-endian, packed; extra float64 columns follow."""
+
+
+def record_dtype(extra_columns: tuple[str, ...] = ()) -> np.dtype:
+    """The journal's record dtype for an episode with ``extra_columns`` (float64 each)."""
+    return np.dtype(BASE_RECORD_FIELDS + [(name, "<f8") for name in extra_columns])
+
+
+RESERVED_COLUMNS: frozenset[str] = frozenset(
+    {"episode", "index", "timestamp", "command", "controlled_by", "pilot_command", "iteration",
+     "frame_offset", "frame_nbytes", "frame_height", "frame_width", "state", *STATE_NAMES}
+)
+
+
+def episode_name(episode_id: int) -> str:
+    """File stem of an episode: zero-padded id (``7`` → ``000007``)."""
+    return f"{episode_id:06d}"
+
+
+@dataclass(frozen=True)
+class EpisodeMeta:
+    """How an episode was flown; written once when it begins.
+
+    Simulator fields (``preset`` … ``weather``) are ``None`` for real flights.
+    """
+
+    source: str = "sim"
+    """Where the flight comes from: ``sim``, ``neptune`` (the authors' folders), ``rosbag``."""
+    preset: str | None = None
+    """Orchard preset (``mixed``, ``walnut``, ``almond``) when simulated."""
+    row: int | None = None
+    """Row index flown, when simulated."""
+    season: str | None = None
+    """Season of the simulated orchard."""
+    time_of_day: str | None = None
+    """Time of day of the simulated orchard (``morning``, ``noon``, ``afternoon``)."""
+    weather: str | None = None
+    """Weather of the simulated orchard (``sunny``, ``cloudy``)."""
+    controller: str | None = None
+    """Who flew when the pilot did not: ``expert``, ``vae``, ``ross2013``, ``dronet``, …"""
+    checkpoint: str | None = None
+    """Checkpoint of the learned controller, if any."""
+    speed: float | None = None
+    """Forward speed setpoint, m/s."""
+    seed: int | None = None
+    """Seed of the flight (world, disturbances, pilot)."""
+    iteration: int = 0
+    """Imitation iteration the episode was collected in (0 = initial demonstrations)."""
+    tags: tuple[str, ...] = ()
+    """Free labels to filter by (``demo``, ``eval``, …)."""
+    config: dict[str, Any] = field(default_factory=dict)
+    """The configuration that produced the flight (plain JSON-safe data)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.source, str) or not self.source:
+            raise ValueError(f"source must be a non-empty string, got {self.source!r}")
+        if self.speed is not None and not (math.isfinite(self.speed) and self.speed >= 0):
+            raise ValueError(f"speed must be a finite speed ≥ 0 m/s, got {self.speed!r}")
+        if not isinstance(self.iteration, int) or self.iteration < 0:
+            raise ValueError(f"iteration must be an int ≥ 0, got {self.iteration!r}")
+        tags = (self.tags,) if isinstance(self.tags, str) else tuple(self.tags)
+        if not all(isinstance(t, str) and t for t in tags):
+            raise ValueError(f"tags must be non-empty strings, got {self.tags!r}")
+        object.__setattr__(self, "tags", tags)
+        if not isinstance(self.config, dict):
+            raise ValueError(f"config must be a mapping, got {type(self.config).__name__}")
+        try:
+            json.dumps(self.config)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"config must be JSON-serialisable: {exc}") from exc
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-safe data."""
+        d = dataclasses.asdict(self)
+        d["tags"] = list(self.tags)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EpisodeMeta:
+        """Inverse of ``to_dict``; unknown keys are an error naming them."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise OrchardNavError(f"EpisodeMeta: unknown keys {sorted(unknown)}")
+        kwargs = dict(data)
+        if "tags" in kwargs:
+            kwargs["tags"] = tuple(kwargs["tags"])
+        try:
+            return cls(**kwargs)
+        except (TypeError, ValueError) as exc:
+            raise OrchardNavError(f"EpisodeMeta: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class EpisodeInfo:
+    """An episode as a reader sees it."""
+
+    id: int
+    """Episode id, unique in its dataset."""
+    meta: EpisodeMeta
+    """How it was flown."""
+    n_ticks: int
+    """Number of ticks readable."""
+    complete: bool
+    """True when the recorder ended it; False when it was cut (crash) or is still recording."""
+    status: str
+    """``complete``, ``incomplete`` (recovered after a cut) or ``recording``."""
+    codec: str
+    """Frame codec (``CODECS``)."""
+    extra: dict[str, Any] = field(default_factory=dict)
+    """Metadata given at the end (``outcome``, ``distance_m``, …)."""
+    extra_columns: tuple[str, ...] = ()
+    """Per-tick float64 columns beyond the standard ones."""
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON so that a reader sees the old file or the new one, never half of one."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=1, allow_nan=True)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def read_json(path: Path) -> Any:
+    """Read a JSON file; a missing or broken one is an ``OrchardNavError`` naming it."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except FileNotFoundError:
+        raise OrchardNavError(f"{path}: file not found") from None
+    except (OSError, ValueError) as exc:
+        raise OrchardNavError(f"{path}: not readable JSON ({exc})") from exc
+
+
+def new_dataset_header() -> dict[str, Any]:
+    """Contents of ``dataset.json`` for a new dataset."""
+    return {"format": FORMAT_NAME, "version": FORMAT_VERSION}
+
+
+def check_dataset_header(root: Path) -> dict[str, Any]:
+    """Read and check ``dataset.json``; raise ``OrchardNavError`` when it isn't ours."""
+    path = root / DATASET_FILE
+    if not root.is_dir():
+        raise OrchardNavError(f"{root}: no such dataset directory")
+    if not path.is_file():
+        raise OrchardNavError(f"{root}: not a flight dataset (no {DATASET_FILE})")
+    header = read_json(path)
+    if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
+        raise OrchardNavError(f"{path}: not an {FORMAT_NAME} header")
+    version = header.get("version")
+    if not isinstance(version, int) or version > FORMAT_VERSION or version < 1:
+        raise OrchardNavError(
+            f"{path}: format version {version!r}; this reader reads versions 1..{FORMAT_VERSION}"
+        )
+    return header
+
+
+def controller_code(controlled_by: str) -> int:
+    """Index of ``controlled_by`` in ``CONTROLLERS``; anything else is an error."""
+    try:
+        return CONTROLLERS.index(controlled_by)
+    except ValueError:
+        raise OrchardNavError(
+            f"controlled_by must be one of {CONTROLLERS}, got {controlled_by!r}"
+        ) from None
