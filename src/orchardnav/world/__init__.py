@@ -1,1 +1,20 @@
-"""orchardnav.world."""
+"""Procedural orchards: layouts, species, seasons and light → an `OrchardSpec` (plain data)."""
+
+from orchardnav.world.generate import OrchardOptions, make_orchard
+from orchardnav.world.presets import PRESETS, SPECIES
+from orchardnav.world.spec import SEASONS, TIMES_OF_DAY, WEATHERS, OrchardSpec
+from orchardnav.world.topdown import Track, draw_map, save_map
+
+__all__ = [
+    "PRESETS",
+    "SEASONS",
+    "SPECIES",
+    "TIMES_OF_DAY",
+    "WEATHERS",
+    "OrchardOptions",
+    "OrchardSpec",
+    "Track",
+    "draw_map",
+    "make_orchard",
+    "save_map",
+]

@@ -1,0 +1,111 @@
+"""When a watching pilot takes over, and when they hand back.
+
+The pilot watches the agent fly. When the flight is about to become unsafe — the time to reach
+an obstacle ahead, or the room left to the side, drops under a threshold, or the drone points
+away from the row — and stays so for a reaction delay, the pilot takes over and flies like the
+expert. Once the drone has been safe for a while, the pilot hands back. Delays are drawn per
+event and the pilot's sticks carry noise, so it is not a perfect oracle. Seeded.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from orchardnav.sim.geometry import RowState
+
+
+@dataclass(frozen=True)
+class InterventionConfig:
+    """Thresholds and timing of the watching pilot."""
+
+    ttc_takeover: float = 1.6
+    """Take over when the time to reach an obstacle ahead drops below this, s."""
+    side_takeover: float = 0.25
+    """…or when the free space to either side of the hull drops below this, m."""
+    heading_takeover: float = math.radians(35.0)
+    """…or when the heading leaves the row direction by more than this, rad."""
+    ttc_safe: float = 3.0
+    """Safe again once the time to an obstacle ahead exceeds this, s."""
+    side_safe: float = 0.5
+    """…and the free space to both sides exceeds this, m."""
+    heading_safe: float = math.radians(12.0)
+    """…and the heading is within this of the row direction, rad."""
+    reaction_delay: tuple[float, float] = (0.35, 0.1)
+    """Mean and standard deviation of the delay before taking over, s."""
+    handback_delay: tuple[float, float] = (1.5, 0.4)
+    """Mean and standard deviation of the time safe before handing back, s."""
+    command_noise: float = 0.05
+    """Standard deviation of the pilot's stick noise (normalised command)."""
+    noise_time_constant: float = 0.5
+    """Correlation time of the stick noise, s."""
+
+    def __post_init__(self) -> None:
+        if self.ttc_safe < self.ttc_takeover or self.side_safe < self.side_takeover:
+            raise ValueError("safe thresholds must be at least the take-over thresholds")
+        if self.heading_safe > self.heading_takeover:
+            raise ValueError("heading_safe must not exceed heading_takeover")
+        if min(self.reaction_delay) < 0 or min(self.handback_delay) < 0 or self.command_noise < 0:
+            raise ValueError(f"delays and noise must be ≥ 0, got {self}")
+
+
+def is_unsafe(row: RowState, speed: float, cfg: InterventionConfig) -> bool:
+    """True when a watching pilot would judge the flight about to become unsafe."""
+    ttc = row.obstacle_ahead / max(speed, 0.05)
+    side = min(row.left_margin, row.right_margin)
+    return ttc < cfg.ttc_takeover or side < cfg.side_takeover or abs(row.heading_error) > cfg.heading_takeover
+
+
+def is_safe(row: RowState, speed: float, cfg: InterventionConfig) -> bool:
+    """True when the pilot would trust the agent with the drone again (with hysteresis)."""
+    ttc = row.obstacle_ahead / max(speed, 0.05)
+    side = min(row.left_margin, row.right_margin)
+    return ttc > cfg.ttc_safe and side > cfg.side_safe and abs(row.heading_error) < cfg.heading_safe
+
+
+class WatchingPilot:
+    """The take-over/hand-back decision, one tick at a time.
+
+    Args:
+        cfg: thresholds and timing.
+        rng: generator for delays and stick noise.
+        ctrl_dt: control period, s.
+    """
+
+    def __init__(self, cfg: InterventionConfig, rng: np.random.Generator, ctrl_dt: float) -> None:
+        self.cfg = cfg
+        self.rng = rng
+        self.ctrl_dt = ctrl_dt
+        self.reset()
+
+    def _draw(self, mean_std: tuple[float, float]) -> float:
+        return max(0.1, float(self.rng.normal(*mean_std)))
+
+    def reset(self) -> None:
+        """The agent flies; nothing has been seen yet."""
+        self.in_control = False
+        self._timer = 0.0
+        self._delay = self._draw(self.cfg.reaction_delay)
+        self.noise = 0.0
+
+    def update(self, row: RowState, speed: float) -> bool:
+        """Watch one tick; returns True while the pilot is in control."""
+        if not self.in_control:
+            self._timer = self._timer + self.ctrl_dt if is_unsafe(row, speed, self.cfg) else 0.0
+            if self._timer >= self._delay:
+                self.in_control, self._timer = True, 0.0
+                self._delay = self._draw(self.cfg.handback_delay)
+        else:
+            self._timer = self._timer + self.ctrl_dt if is_safe(row, speed, self.cfg) else 0.0
+            if self._timer >= self._delay:
+                self.in_control, self._timer = False, 0.0
+                self._delay = self._draw(self.cfg.reaction_delay)
+        return self.in_control
+
+    def stick_noise(self) -> float:
+        """Correlated noise on the pilot's command this tick."""
+        a = math.exp(-self.ctrl_dt / self.cfg.noise_time_constant)
+        self.noise = a * self.noise + self.cfg.command_noise * math.sqrt(1 - a * a) * float(self.rng.normal())
+        return self.noise

@@ -1,0 +1,197 @@
+"""Shared control of one flight: the agent flies, the simulated pilot watches and takes over.
+
+This is the roll-out of intervention-based imitation learning (paper, Algorithm 1): every
+tick is labelled with who flew it; the pilot's command is known on every tick (the expert
+is queried even while the agent flies), but only pilot-flown ticks become demonstrations.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from orchardnav.keys import AGENT, OBS_IMAGE, OBS_STATE, PILOT
+from orchardnav.models.controller import Controller
+from orchardnav.pilot.expert import Expert, ExpertConfig
+from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot
+from orchardnav.sim import constants as C
+from orchardnav.sim.env import OrchardRowEnv
+
+
+@dataclass(frozen=True)
+class PilotConfig:
+    """The simulated pilot: how it steers and when it steps in."""
+
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    """Steering."""
+    intervention: InterventionConfig = field(default_factory=InterventionConfig)
+    """Take-over and hand-back."""
+
+
+class SimulatedPilot:
+    """Expert steering plus the take-over model, over a running `OrchardRowEnv`.
+
+    Args:
+        cfg: pilot settings.
+        seed: seeds the pilot's delays and stick noise.
+        ctrl_dt: control period, s.
+    """
+
+    def __init__(self, cfg: PilotConfig | None = None, seed: int = 0, ctrl_dt: float = 1.0 / 30.0) -> None:
+        self.cfg = cfg or PilotConfig()
+        self.expert = Expert(self.cfg.expert, ctrl_dt)
+        self.watch = WatchingPilot(self.cfg.intervention, np.random.default_rng(seed), ctrl_dt)
+
+    def reset(self) -> None:
+        """A new flight."""
+        self.expert.reset()
+        self.watch.reset()
+
+    def command(self, env: OrchardRowEnv) -> float:
+        """The pilot's command this tick, in [-1, 1] (expert plus stick noise)."""
+        sim = env.sim
+        assert sim is not None
+        s = sim.drone_state()
+        circles = sim.field.near(float(s.pos[0]), float(s.pos[2]))
+        a = self.expert.act(
+            s.pos,
+            s.vel_world,
+            float(s.rpy[2]),
+            circles,
+            sim.lane_y,
+            sim.spec.row_spacing / 2,
+            C.COLLISION_RADIUS,
+        )
+        return max(-1.0, min(1.0, a + self.watch.stick_noise()))
+
+    def wants_control(self, info: dict[str, Any], speed: float) -> bool:
+        """Watch one tick (``info`` from the env); True while the pilot flies."""
+        from orchardnav.sim.geometry import RowState
+
+        row = RowState(**{k: info[k] for k in RowState.__dataclass_fields__})
+        return self.watch.update(row, speed)
+
+
+@dataclass
+class FlightLog:
+    """What happened in one flight (per-tick arrays of equal length N).
+
+    Attributes:
+        xy: (N, 2) positions, world ENU, m.  pilot: (N,) True where the pilot flew.
+        commands: (N,) commands that flew.  outcome: ``complete``, ``collision`` or ``timeout``.
+        distance: distance flown along the row, m.  time: flight time, s.
+        interventions: number of take-overs.  row: flight row.
+    """
+
+    xy: np.ndarray
+    pilot: np.ndarray
+    commands: np.ndarray
+    outcome: str
+    distance: float
+    time: float
+    interventions: int
+    row: int
+    failure_distances: list[float] = field(default_factory=list)
+    """Distance along the row at each take-over (a failure of the agent), m."""
+
+    @property
+    def ticks(self) -> int:
+        return len(self.pilot)
+
+    @property
+    def pilot_ticks(self) -> int:
+        return int(np.sum(self.pilot))
+
+    def summary(self) -> dict[str, Any]:
+        """Plain numbers for JSON."""
+        return {
+            "row": self.row,
+            "outcome": self.outcome,
+            "distance_m": round(self.distance, 3),
+            "time_s": round(self.time, 3),
+            "ticks": self.ticks,
+            "pilot_ticks": self.pilot_ticks,
+            "interventions": self.interventions,
+            "failure_distances_m": [round(d, 3) for d in self.failure_distances],
+        }
+
+
+TickSink = Callable[[dict[str, Any]], None]
+"""Receives each tick: timestamp, image, state, command, controlled_by, pilot_command."""
+
+
+def fly(
+    env: OrchardRowEnv,
+    agent: Controller | None,
+    pilot: SimulatedPilot,
+    seed: int,
+    options: dict[str, Any] | None = None,
+    on_tick: TickSink | None = None,
+    stop_on_collision: bool = True,
+) -> FlightLog:
+    """Fly one row under shared control.
+
+    Args:
+        env: the environment (unwrapped).
+        agent: the learned controller; None: the pilot flies the whole row (demonstration).
+        pilot: the simulated pilot.
+        seed: seeds the env's reset.
+        options: env reset options (preset, row, season, …).
+        on_tick: called with every tick before it is flown (e.g. a dataset recorder).
+        stop_on_collision: end the flight at a collision (else only at the end or time limit).
+    """
+    obs, info = env.reset(seed=seed, options=options)
+    pilot.reset()
+    if agent is not None:
+        agent.reset()
+    speed = env.sim.cfg.speed  # type: ignore[union-attr]
+    xy, flown, commands, fail = [], [], [], []
+    interventions, pilot_flying = 0, agent is None
+    x_start = float(info["progress"])
+    outcome = "timeout"
+    while True:
+        pilot_cmd = pilot.command(env)
+        if agent is not None:
+            was = pilot_flying
+            pilot_flying = pilot.wants_control(info, speed)
+            if pilot_flying and not was:
+                interventions += 1
+                fail.append(float(info["progress"]) - x_start)
+        cmd = pilot_cmd if pilot_flying else float(np.clip(agent.select_action(obs), -1.0, 1.0))  # type: ignore[union-attr]
+        if not math.isfinite(cmd):
+            raise ValueError(f"controller returned a non-finite command {cmd}")
+        if on_tick is not None:
+            on_tick(
+                {
+                    "timestamp": float(info["time"]),
+                    "image": obs[OBS_IMAGE],
+                    "state": obs[OBS_STATE],
+                    "command": cmd,
+                    "controlled_by": PILOT if pilot_flying else AGENT,
+                    "pilot_command": pilot_cmd,
+                }
+            )
+        xy.append((float(env.sim.data.qpos[0]), float(env.sim.data.qpos[1])))  # type: ignore[union-attr]
+        flown.append(pilot_flying)
+        commands.append(cmd)
+        obs, _, terminated, truncated, info = env.step(np.array([cmd], dtype=np.float32))
+        if terminated or truncated:
+            outcome = info.get("outcome", "timeout")
+            if outcome == "collision" and not stop_on_collision:
+                pass
+            break
+    return FlightLog(
+        np.array(xy),
+        np.array(flown, dtype=bool),
+        np.array(commands),
+        outcome,
+        float(info["progress"]) - x_start,
+        float(info["time"]),
+        interventions,
+        int(info["row"]),
+        fail,
+    )

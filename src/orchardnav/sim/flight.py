@@ -1,0 +1,249 @@
+"""`OrchardSim`: the quadrotor flying a row of an orchard, one control tick at a time.
+
+Each tick (``ctrl_hz``, 30 Hz by default) takes a yaw-rate command in [-1, 1], runs the physics
+(``physics_hz``) under the cascaded height/speed hold, and can render the front camera.
+World ENU, body FLU, quaternions (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from orchardnav.keys import MAX_YAW_RATE_DEG
+from orchardnav.sim import constants as C
+from orchardnav.sim.camera import FrontCamera
+from orchardnav.sim.control import (
+    ControlConfig,
+    ControllerMemory,
+    cascaded_control,
+    euler_to_quat,
+    quat_to_euler,
+)
+from orchardnav.sim.disturbances import DisturbanceConfig, Disturbances
+from orchardnav.sim.geometry import ObstacleField, RowState, row_state
+from orchardnav.sim.scene import build_model
+from orchardnav.world.spec import OrchardSpec
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """How the simulated drone flies."""
+
+    ctrl_hz: float = 30.0
+    """Control tick rate: camera frame and command, Hz (the paper's 30 Hz; 15 Hz selectable)."""
+    physics_hz: float = 240.0
+    """Physics rate, Hz; must be a whole multiple of ``ctrl_hz``."""
+    height: float = 1.8
+    """Height above the ground to hold, m (1.6–2.0 as in the paper)."""
+    speed: float = 0.6
+    """Forward speed to hold in the body frame, m/s."""
+    image_width: int = 128
+    """Camera image width, pixels."""
+    image_height: int = 128
+    """Camera image height, pixels."""
+    camera_pitch_deg: float = 5.0
+    """Downward tilt of the front camera, degrees."""
+    max_time_s: float | None = None
+    """Time limit of a flight, s; None: twice the time to fly the row at ``speed``, plus 20 s."""
+    max_yaw_rate_deg: float = MAX_YAW_RATE_DEG
+    """Yaw rate at command ±1, deg/s."""
+    disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    """Wind, imbalance, state noise."""
+    control: ControlConfig = field(default_factory=ControlConfig)
+    """Cascaded controller gains."""
+
+    def __post_init__(self) -> None:
+        if self.ctrl_hz <= 0 or self.physics_hz <= 0:
+            raise ValueError(f"rates must be > 0, got ctrl_hz={self.ctrl_hz}, physics_hz={self.physics_hz}")
+        ratio = self.physics_hz / self.ctrl_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                f"physics_hz ({self.physics_hz}) must be a whole multiple of ctrl_hz ({self.ctrl_hz})"
+            )
+        if self.physics_hz < 200:
+            raise ValueError(f"physics_hz must be ≥ 200, got {self.physics_hz}")
+        if not 1.6 <= self.height <= 2.0:
+            raise ValueError(f"height must be in [1.6, 2.0] m, got {self.height}")
+        if not 0.0 < self.speed <= 3.0:
+            raise ValueError(f"speed must be in (0, 3] m/s, got {self.speed}")
+        if self.max_time_s is not None and self.max_time_s <= 0:
+            raise ValueError(f"max_time_s must be > 0, got {self.max_time_s}")
+        if not 0 < self.max_yaw_rate_deg <= 180:
+            raise ValueError(f"max_yaw_rate_deg must be in (0, 180], got {self.max_yaw_rate_deg}")
+
+    @property
+    def n_substeps(self) -> int:
+        """Physics steps per control tick."""
+        return round(self.physics_hz / self.ctrl_hz)
+
+    @property
+    def ctrl_dt(self) -> float:
+        """Control period, s."""
+        return 1.0 / self.ctrl_hz
+
+
+@dataclass(frozen=True)
+class DroneState:
+    """True state of the drone.
+
+    Attributes:
+        pos: (3,) world ENU, m.  vel_world: (3,) world ENU, m/s.
+        rpy: (3,) roll, pitch, yaw, rad.  rate_body: (3,) body FLU angular velocity, rad/s.
+        vel_body: (3,) body FLU velocity, m/s.
+    """
+
+    pos: np.ndarray
+    vel_world: np.ndarray
+    rpy: np.ndarray
+    rate_body: np.ndarray
+    vel_body: np.ndarray
+
+    def policy_state(self) -> np.ndarray:
+        """(6,) float32 [roll, pitch, body_vx, body_vy, yaw_rate, height] (``keys.STATE_NAMES``)."""
+        return np.array(
+            [self.rpy[0], self.rpy[1], self.vel_body[0], self.vel_body[1], self.rate_body[2], self.pos[2]],
+            dtype=np.float32,
+        )
+
+
+class OrchardSim:
+    """The quadrotor in one orchard.
+
+    Args:
+        spec: the orchard.
+        cfg: flight settings.
+    """
+
+    def __init__(self, spec: OrchardSpec, cfg: SimConfig | None = None) -> None:
+        self.spec = spec
+        self.cfg = cfg or SimConfig()
+        self.model = build_model(spec, 1.0 / self.cfg.physics_hz, math.radians(self.cfg.camera_pitch_deg))
+        self.data = mujoco.MjData(self.model)
+        self.field = ObstacleField(spec)
+        self._body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, C.DRONE_BODY)
+        self._hull = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, C.DRONE_GEOM)
+        self._cameras: dict[tuple[int, int], FrontCamera] = {}
+        self._memory = ControllerMemory()
+        self._dist = Disturbances(DisturbanceConfig.off(), np.random.default_rng(0))
+        self.lane = 0
+        self.lane_y = spec.lane_center_y(0)
+        self.time = 0.0
+        self.collided = False
+        self.last_command = 0.0
+
+    # --- flight -------------------------------------------------------------------------
+    @property
+    def max_time(self) -> float:
+        """Time limit of a flight, s."""
+        if self.cfg.max_time_s is not None:
+            return self.cfg.max_time_s
+        return 2.0 * (self.spec.row_length - C.START_X) / self.cfg.speed + 20.0
+
+    @property
+    def end_x(self) -> float:
+        """World x where the flight counts as complete, m."""
+        return self.spec.row_length + C.END_MARGIN
+
+    def reset(
+        self,
+        lane: int,
+        rng: np.random.Generator,
+        lateral_jitter: float = 0.3,
+        yaw_jitter: float = math.radians(5.0),
+    ) -> None:
+        """Put the drone at the start of flight row ``lane``, hovering, with a small random offset."""
+        self.lane = lane
+        self.lane_y = self.spec.lane_center_y(lane)
+        mujoco.mj_resetData(self.model, self.data)
+        y = self.lane_y + rng.uniform(-lateral_jitter, lateral_jitter)
+        yaw = rng.uniform(-yaw_jitter, yaw_jitter)
+        self.data.qpos[:3] = (C.START_X, y, self.cfg.height)
+        self.data.qpos[3:7] = euler_to_quat(0.0, 0.0, yaw)
+        self.data.qvel[:3] = (self.cfg.speed * math.cos(yaw), self.cfg.speed * math.sin(yaw), 0.0)
+        hover = C.MASS * C.GRAVITY / 4.0
+        self.data.act[:] = hover
+        self.data.ctrl[:] = hover
+        mujoco.mj_forward(self.model, self.data)
+        self._memory = ControllerMemory()
+        self._dist = Disturbances(self.cfg.disturbances, rng)
+        self.time = 0.0
+        self.collided = False
+        self.last_command = 0.0
+
+    def drone_state(self) -> DroneState:
+        """The true state now."""
+        d = self.data
+        rpy = np.array(quat_to_euler(d.qpos[3:7]))
+        rot = d.xmat[self._body].reshape(3, 3)  # body → world
+        vel_world = d.qvel[:3].copy()
+        return DroneState(d.qpos[:3].copy(), vel_world, rpy, d.qvel[3:6].copy(), rot.T @ vel_world)
+
+    def _touching(self) -> bool:
+        d = self.data
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.geom1 == self._hull or c.geom2 == self._hull:
+                return True
+        return False
+
+    def step(self, command: float) -> None:
+        """Fly one control tick with the yaw-rate ``command`` in [-1, 1] (clipped)."""
+        if not math.isfinite(command):
+            raise ValueError(f"command must be finite, got {command}")
+        command = max(-1.0, min(1.0, float(command)))
+        self.last_command = command
+        cfg, m, d = self.cfg, self.model, self.data
+        yaw_rate = command * math.radians(cfg.max_yaw_rate_deg)
+        dt = 1.0 / cfg.physics_hz
+        self._dist.advance(cfg.ctrl_dt)
+        for _ in range(cfg.n_substeps):
+            roll, pitch, yaw = quat_to_euler(d.qpos[3:7])
+            vel = d.qvel[:3]
+            d.ctrl[:] = cascaded_control(
+                cfg.control,
+                self._memory,
+                dt,
+                float(d.qpos[2]),
+                vel,
+                (roll, pitch, yaw),
+                d.qvel[3:6],
+                cfg.height,
+                cfg.speed,
+                yaw_rate,
+            )
+            d.xfrc_applied[self._body, :3] = self._dist.force_world(vel, yaw)
+            mujoco.mj_step(m, d)
+            if d.ncon and self._touching():
+                self.collided = True
+        self.time += cfg.ctrl_dt
+
+    # --- sensing ------------------------------------------------------------------------
+    def policy_state(self) -> np.ndarray:
+        """(6,) float32 state handed to policies, with measurement noise."""
+        return self._dist.noisy_state(self.drone_state().policy_state())
+
+    def row_state(self) -> RowState:
+        """Privileged geometry now (for the pilot and for metrics)."""
+        s = self.drone_state()
+        return row_state(self.field, self.lane_y, s.pos, float(s.rpy[2]), self.collided)
+
+    def camera(self, width: int | None = None, height: int | None = None) -> FrontCamera:
+        """The front camera at a resolution (made once per resolution)."""
+        key = (width or self.cfg.image_width, height or self.cfg.image_height)
+        if key not in self._cameras:
+            self._cameras[key] = FrontCamera(self.model, *key, fog_rgb=self.spec.lighting.sky_horizon_rgb)
+        return self._cameras[key]
+
+    def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
+        """Front camera frame, uint8 (H, W, 3) RGB."""
+        return self.camera(width, height).render(self.data)
+
+    def close(self) -> None:
+        """Free rendering contexts."""
+        for cam in self._cameras.values():
+            cam.close()
+        self._cameras.clear()

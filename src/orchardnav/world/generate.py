@@ -1,0 +1,311 @@
+"""Procedural orchards: an `OrchardSpec` from a preset, season, time of day, weather and seed."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from orchardnav.errors import OrchardNavError
+from orchardnav.world.presets import PRESETS, SPECIES
+from orchardnav.world.spec import (
+    SEASONS,
+    TIMES_OF_DAY,
+    WEATHERS,
+    Branch,
+    Canopy,
+    Ground,
+    Lighting,
+    OrchardSpec,
+    Tree,
+)
+
+# Canopy size by season: dense foliage in late spring, bare trees in winter (issue text, paper 4.1).
+_SEASON_CANOPY_SCALE = {"spring": 1.1, "summer": 1.0, "autumn": 0.95, "winter": 0.0}
+# Sun elevation (deg) and azimuth of the light's travel (deg from +x, counter-clockwise).
+_SUN = {"morning": (22.0, 170.0), "noon": (65.0, 95.0), "afternoon": (28.0, 15.0)}
+_SUN_RGB = {"morning": (1.0, 0.84, 0.68), "noon": (1.0, 0.98, 0.93), "afternoon": (1.0, 0.88, 0.72)}
+
+
+@dataclass(frozen=True)
+class OrchardOptions:
+    """What to build; ``None`` rates take the preset's.
+
+    Attributes:
+        preset: ``mixed``, ``walnut`` or ``almond``.
+        season: one of ``SEASONS``; ``None`` takes the preset's default.
+        time_of_day: one of ``TIMES_OF_DAY``.
+        weather: ``sunny`` or ``cloudy``.
+        seed: seeds every random choice of the layout.
+        missing_rate: probability that a tree is missing, in [0, 1).
+        protrude_rate: expected protruding branches per tree, ≥ 0.
+        n_tree_rows: tree rows in the block (≥ 3); ``None`` takes the preset's.
+        row_length: m; ``None`` takes the preset's.
+    """
+
+    preset: str = "mixed"
+    season: str | None = None
+    time_of_day: str = "noon"
+    weather: str = "sunny"
+    seed: int = 0
+    missing_rate: float | None = None
+    protrude_rate: float | None = None
+    n_tree_rows: int | None = None
+    row_length: float | None = None
+    min_gap: float = 1.5
+    """Narrowest free width left in a lane at flight height, m: protruding branches are cut back
+    so a skilled pilot can always pass (the drone's hull is 0.6 m across)."""
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise OrchardNavError(f"preset {self.preset!r} unknown; expected one of {sorted(PRESETS)}")
+        if self.season is not None and self.season not in SEASONS:
+            raise OrchardNavError(f"season {self.season!r} unknown; expected one of {SEASONS}")
+        if self.time_of_day not in TIMES_OF_DAY:
+            raise OrchardNavError(f"time_of_day {self.time_of_day!r} unknown; expected one of {TIMES_OF_DAY}")
+        if self.weather not in WEATHERS:
+            raise OrchardNavError(f"weather {self.weather!r} unknown; expected one of {WEATHERS}")
+        if self.missing_rate is not None and not 0.0 <= self.missing_rate < 1.0:
+            raise OrchardNavError(f"missing_rate must be in [0, 1), got {self.missing_rate}")
+        if self.protrude_rate is not None and self.protrude_rate < 0.0:
+            raise OrchardNavError(f"protrude_rate must be ≥ 0, got {self.protrude_rate}")
+        if self.n_tree_rows is not None and self.n_tree_rows < 3:
+            raise OrchardNavError(f"n_tree_rows must be ≥ 3, got {self.n_tree_rows}")
+        if self.min_gap < 0.0:
+            raise OrchardNavError(f"min_gap must be ≥ 0 m, got {self.min_gap}")
+        if self.row_length is not None and self.row_length <= 5.0:
+            raise OrchardNavError(f"row_length must be > 5 m, got {self.row_length}")
+
+
+def _jitter_rgb(rng: np.random.Generator, rgb: tuple[float, ...], amount: float) -> np.ndarray:
+    return np.clip(np.asarray(rgb) * (1.0 + rng.normal(0.0, amount, 3)), 0.0, 1.0)
+
+
+def _rgba(rgb: np.ndarray | tuple[float, ...]) -> tuple[float, float, float, float]:
+    r, g, b = (float(v) for v in rgb)
+    return (round(r, 4), round(g, 4), round(b, 4), 1.0)
+
+
+def _r(v: float) -> float:
+    return round(float(v), 4)
+
+
+def _lighting(time_of_day: str, weather: str) -> Lighting:
+    elevation, azimuth = (math.radians(a) for a in _SUN[time_of_day])
+    direction = (
+        math.cos(elevation) * math.cos(azimuth),
+        math.cos(elevation) * math.sin(azimuth),
+        -math.sin(elevation),
+    )
+    direction = tuple(_r(v) for v in direction)
+    if weather == "cloudy":
+        return Lighting(
+            direction, (0.42, 0.42, 0.44), (0.5, 0.5, 0.52), (0.62, 0.64, 0.67), (0.78, 0.79, 0.8), True
+        )
+    sun = tuple(0.8 * c for c in _SUN_RGB[time_of_day])
+    ambient = (0.32, 0.32, 0.34) if time_of_day == "noon" else (0.28, 0.27, 0.27)
+    return Lighting(direction, sun, ambient, (0.32, 0.52, 0.85), (0.72, 0.8, 0.9), False)
+
+
+def _ground(season: str) -> Ground:
+    soil = {
+        "spring": (0.52, 0.44, 0.34),
+        "summer": (0.62, 0.54, 0.42),
+        "autumn": (0.55, 0.46, 0.36),
+        "winter": (0.42, 0.36, 0.3),
+    }[season]
+    grass = {
+        "spring": (0.3, 0.52, 0.2),
+        "summer": (0.5, 0.52, 0.28),
+        "autumn": (0.45, 0.45, 0.26),
+        "winter": (0.36, 0.42, 0.28),
+    }[season]
+    return Ground(soil, grass, 1.6)
+
+
+def _foliage_rgb(rng: np.random.Generator, species: str, season: str) -> np.ndarray:
+    look = SPECIES[species]
+    leaf = np.asarray(look.leaf_rgb)
+    if season == "spring":
+        leaf = np.clip(leaf * 1.12 + np.array([0.0, 0.04, 0.0]), 0, 1)
+    elif season == "autumn":
+        mix = rng.uniform(0.45, 0.95)
+        leaf = (1 - mix) * leaf + mix * np.asarray(look.autumn_rgb)
+    return _jitter_rgb(rng, tuple(leaf), 0.08)
+
+
+def _tree(
+    rng: np.random.Generator,
+    row: int,
+    index: int,
+    x: float,
+    y: float,
+    species: str,
+    scale: float,
+    season: str,
+    protrude_rate: float,
+    protrude_reach: tuple[float, float],
+) -> Tree:
+    look = SPECIES[species]
+    size = scale * float(np.exp(rng.normal(0.0, 0.12)))
+    trunk_h = look.trunk_height * size * rng.uniform(0.9, 1.1)
+    lean = rng.normal(0.0, 0.05 * trunk_h, 2)
+    top = (x + lean[0], y + lean[1], trunk_h)
+    bark = _rgba(_jitter_rgb(rng, look.bark_rgb, 0.1))
+    canopy_scale = _SEASON_CANOPY_SCALE[season]
+    canopies: list[Canopy] = []
+    branches: list[Branch] = []
+    r = look.canopy_radius * size
+    h = look.canopy_height * size
+    if canopy_scale > 0:
+        leaf = _foliage_rgb(rng, species, season)
+        rc, hc = r * canopy_scale, h * canopy_scale
+        center = (top[0], top[1], trunk_h + 0.85 * hc)
+        radii = (rc * rng.uniform(0.9, 1.1), rc * rng.uniform(0.9, 1.1), hc)
+        canopies.append(Canopy(tuple(_r(v) for v in center), tuple(_r(v) for v in radii), _rgba(leaf)))
+        for _ in range(look.lobes):
+            ang = rng.uniform(0, 2 * math.pi)
+            off = rng.uniform(0.35, 0.6) * rc
+            lobe_r = rng.uniform(0.5, 0.7) * rc
+            c = (
+                center[0] + off * math.cos(ang),
+                center[1] + off * math.sin(ang),
+                center[2] + rng.uniform(-0.2, 0.35) * hc,
+            )
+            lobe_rgb = _jitter_rgb(rng, tuple(leaf), 0.06)
+            canopies.append(
+                Canopy(tuple(_r(v) for v in c), (_r(lobe_r), _r(lobe_r), _r(lobe_r * 0.85)), _rgba(lobe_rgb))
+            )
+    else:
+        # Bare winter tree: a few scaffold branches up and out from the trunk top.
+        for k in range(int(rng.integers(3, 6))):
+            ang = rng.uniform(0, 2 * math.pi) + k
+            reach = r * rng.uniform(0.6, 1.0)
+            end = (
+                top[0] + reach * math.cos(ang),
+                top[1] + reach * math.sin(ang),
+                trunk_h + h * rng.uniform(0.9, 1.6),
+            )
+            branches.append(
+                Branch(
+                    tuple(_r(v) for v in top), tuple(_r(v) for v in end), _r(look.trunk_radius * size * 0.5)
+                )
+            )
+    # Branches protruding into a neighbouring lane, at heights the drone flies (1.3–2.3 m).
+    for _ in range(int(rng.poisson(protrude_rate))):
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        z_end = rng.uniform(1.4, 2.3)
+        start = (top[0], top[1], min(trunk_h, z_end) * rng.uniform(0.85, 1.0))
+        reach = (r * max(canopy_scale, 0.6)) + rng.uniform(*protrude_reach)
+        end = (top[0] + rng.normal(0.0, 0.5), top[1] + side * reach, z_end)
+        branches.append(
+            Branch(tuple(_r(v) for v in start), tuple(_r(v) for v in end), _r(rng.uniform(0.03, 0.05)), True)
+        )
+        if canopy_scale > 0:
+            tuft = rng.uniform(0.22, 0.32)
+            canopies.append(
+                Canopy(
+                    tuple(_r(v) for v in end),
+                    (_r(tuft), _r(tuft), _r(tuft * 0.8)),
+                    _rgba(_foliage_rgb(rng, species, season)),
+                )
+            )
+    return Tree(
+        row,
+        index,
+        species,
+        (_r(x), _r(y)),
+        tuple(_r(v) for v in top),
+        _r(look.trunk_radius * size),
+        bark,
+        tuple(canopies),
+        tuple(branches),
+    )
+
+
+def _inner_edge(trees: list[Tree], row: int, x: float, side: float) -> float | None:
+    """World y of the lane-side canopy edge of tree row ``row`` near ``x`` (None if no canopy).
+
+    ``side`` is the direction (±1 in y) from that row towards the lane.
+    """
+    edges = [
+        c.center[1] + side * c.radii[1]
+        for t in trees
+        if t.row == row
+        for c in t.canopies
+        if abs(c.center[0] - x) < c.radii[0] + 0.6
+    ]
+    if not edges:
+        return None
+    return max(edges) if side > 0 else min(edges)
+
+
+def _keep_lanes_open(trees: list[Tree], row_spacing: float, min_gap: float) -> list[Tree]:
+    """Cut back protruding branches (and their leaf tufts) that would close a lane."""
+    out = list(trees)
+    for k, tree in enumerate(out):
+        if not any(b.protruding for b in tree.branches):
+            continue
+        branches, canopies = list(tree.branches), list(tree.canopies)
+        for j, b in enumerate(branches):
+            if not b.protruding:
+                continue
+            side = 1.0 if b.end[1] > tree.base[1] else -1.0
+            edge = _inner_edge(out, tree.row + int(side), b.end[0], -side)
+            if edge is None:
+                edge = tree.base[1] + side * row_spacing
+            tuft = next((i for i, c in enumerate(canopies) if c.center == b.end), None)
+            tuft_r = canopies[tuft].radii[1] if tuft is not None else 0.0
+            limit = edge - side * (min_gap + tuft_r)
+            if side * (b.end[1] - limit) <= 0:
+                continue
+            end = (b.end[0], _r(limit), b.end[2])
+            branches[j] = Branch(b.start, end, b.radius, True)
+            if tuft is not None:
+                canopies[tuft] = Canopy(end, canopies[tuft].radii, canopies[tuft].rgba)
+        out[k] = dataclasses.replace(tree, branches=tuple(branches), canopies=tuple(canopies))
+    return out
+
+
+def make_orchard(options: OrchardOptions | None = None, **kwargs: object) -> OrchardSpec:
+    """Build an orchard from ``options`` (or the same fields as keyword arguments).
+
+    The same options give the same spec, tree for tree.
+    """
+    opts = options if options is not None else OrchardOptions(**kwargs)  # type: ignore[arg-type]
+    preset = PRESETS[opts.preset]
+    season = opts.season or preset.default_season
+    missing = preset.missing_rate if opts.missing_rate is None else opts.missing_rate
+    protrude = preset.protrude_rate if opts.protrude_rate is None else opts.protrude_rate
+    n_rows = opts.n_tree_rows or preset.n_tree_rows
+    length = opts.row_length or preset.row_length
+    rng = np.random.default_rng(opts.seed)
+    n_trees = int(math.floor(length / preset.tree_spacing)) + 1
+    trees: list[Tree] = []
+    for row in range(n_rows):
+        for i in range(n_trees):
+            if rng.random() < missing:
+                continue
+            x = i * preset.tree_spacing + rng.normal(0.0, 0.1)
+            y = row * preset.row_spacing + rng.normal(0.0, 0.08)
+            species = preset.species[int(rng.integers(len(preset.species)))]
+            trees.append(
+                _tree(rng, row, i, x, y, species, preset.size_scale, season, protrude, preset.protrude_reach)
+            )
+    trees = _keep_lanes_open(trees, preset.row_spacing, opts.min_gap)
+    return OrchardSpec(
+        preset=opts.preset,
+        season=season,
+        time_of_day=opts.time_of_day,
+        weather=opts.weather,
+        seed=opts.seed,
+        row_spacing=preset.row_spacing,
+        tree_spacing=preset.tree_spacing,
+        row_length=(n_trees - 1) * preset.tree_spacing,
+        n_tree_rows=n_rows,
+        lighting=_lighting(opts.time_of_day, opts.weather),
+        ground=_ground(season),
+        trees=tuple(trees),
+    )
