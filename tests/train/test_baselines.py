@@ -161,3 +161,56 @@ def test_bad_baseline_requests_are_project_errors(tiny_dataset, tmp_path, monkey
     cfg = PretrainedDroNetTrainConfig(weights=str(tmp_path / "missing.h5"))
     with pytest.raises(OrchardNavError, match="not found"):
         train_baseline("dronet-pretrained", None, tmp_path / "w", cfg)
+
+
+def test_cli_trains_each_baseline_with_generated_flags(tiny_dataset, tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from orchardnav.cli.main import app
+    from orchardnav.cli.train import flags_of
+    from orchardnav.train.baselines import config_type
+
+    for name in ("ross2013", "dronet", "dronet-pretrained"):
+        assert all(f.help for f in flags_of(config_type(name))), name
+    runner = CliRunner()
+    common = ["--data", str(tiny_dataset), "--val-fraction", "0.25", "--no-progress"]
+    res = runner.invoke(
+        app,
+        [
+            "train",
+            "baseline",
+            "ross2013",
+            "--out",
+            str(tmp_path / "r"),
+            *common,
+            "--features-image-size",
+            "64",
+            "--cv-folds",
+            "2",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert read_run_config(tmp_path / "r", "ross2013").model_config["features"]["image_size"] == 64
+    res = runner.invoke(
+        app,
+        [
+            "train",
+            "baseline",
+            "dronet",
+            "--out",
+            str(tmp_path / "d"),
+            *common,
+            "--image-size",
+            "32",
+            "--frame-size",
+            "32",
+            "--epochs",
+            "1",
+            "--batch-size",
+            "8",
+            "--device",
+            "cpu",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert isinstance(load_controller(tmp_path / "d"), DroNetController)

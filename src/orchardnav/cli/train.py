@@ -1,4 +1,4 @@
-"""`orchardnav train …`: fit the VAE and the latent policy.
+"""`orchardnav train …`: fit the VAE, the latent policy and the baselines.
 
 The options are generated from the config dataclasses (`VAETrainConfig`, `PolicyTrainConfig`),
 help text from their field docstrings, so a flag and a config key never disagree: every scalar
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import functools
 import inspect
 import textwrap
 import typing
@@ -21,7 +22,7 @@ import typer
 
 from orchardnav.config import load_yaml
 
-app = typer.Typer(help="Fit the VAE and the latent policy.", no_args_is_help=True)
+app = typer.Typer(help="Fit the VAE, the latent policy and the baselines.", no_args_is_help=True)
 
 SCALARS = (bool, int, float, str)
 UNPREFIXED = ("trainer", "model")
@@ -31,18 +32,21 @@ HIDDEN = {("model", "latent_dim"), ("model", "state_dim")}
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """The one-line docstring under each field of a dataclass, by field name."""
-    try:
-        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    except (OSError, TypeError):
-        return {}
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs = {}
-    for node, nxt in zip(body, body[1:], strict=False):
-        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
-                and isinstance(nxt.value.value, str)):
-            docs[node.target.id] = " ".join(nxt.value.value.split())
+    """The one-line docstring under each field of a dataclass (and its bases), by field name."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):  # a subclass's docstring wins over its base's
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError):
+            continue
+        body = tree.body[0].body  # type: ignore[attr-defined]
+        for node, nxt in zip(body, body[1:], strict=False):
+            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                    and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                    and isinstance(nxt.value.value, str)):
+                docs[node.target.id] = " ".join(nxt.value.value.split())
     return docs
 
 
@@ -191,7 +195,16 @@ def _run_policy(cfg: Any, kw: dict[str, Any]) -> None:
     typer.echo(f"policy run: {out}  (load with orchardnav.train.load_controller)")
 
 
+def _run_baseline(name: str, cfg: Any, kw: dict[str, Any]) -> None:
+    from orchardnav.train.baselines import train_baseline
+
+    out = train_baseline(name, kw["data"], kw["out"], cfg, max_iteration=kw["max_iteration"],
+                         episodes=_episodes(kw["episodes"]), resume=kw["resume"])
+    typer.echo(f"{name} run: {out}  (load with orchardnav.train.load_controller)")
+
+
 def _register() -> None:
+    from orchardnav.train.baselines import BASELINE_HELP, BASELINES, config_type
     from orchardnav.train.policy import PolicyTrainConfig
     from orchardnav.train.vae import VAETrainConfig
 
@@ -206,6 +219,16 @@ def _register() -> None:
         PolicyTrainConfig, [vae, _DATA, _OUT, max_it, _RESUME, _CONFIG, _EPISODES], _run_policy,
         "Fit the latent policy on the pilot's demonstrations through the frozen VAE encoder.",
     ))
+    baseline = typer.Typer(help="Fit a baseline controller (paper, Sec. 4.2).",
+                           no_args_is_help=True)
+    data = _p("data", Path | None, typer.Option(
+        None, "--data", help="Flight dataset folder (not needed to convert dronet-pretrained)."))
+    for name in BASELINES:
+        baseline.command(name)(_command(
+            config_type(name), [data, _OUT, max_it, _RESUME, _CONFIG, _EPISODES],
+            functools.partial(_run_baseline, name), BASELINE_HELP[name],
+        ))
+    app.add_typer(baseline, name="baseline")
 
 
 _register()

@@ -143,10 +143,15 @@ class PretrainedDroNetConfig(DroNetConfig):
     """The original DroNet: 200×200 grayscale, linear steering, collision head."""
 
     in_channels: int = 1
+    """Grayscale."""
     image_size: int = 200
+    """DroNet's 200×200 crop."""
     steering_tanh: bool = False
+    """The original steering head is linear."""
     collision_head: bool = True
+    """The original has the collision head (its weights are loaded, unused for steering)."""
     input_mode: str = GRAY
+    """DroNet's own preprocessing (`dronet_gray_input`)."""
 
 
 PRETRAINED_CONFIG = PretrainedDroNetConfig()

@@ -56,6 +56,13 @@ log = logging.getLogger(__name__)
 
 BASELINES: tuple[str, ...] = (ROSS2013, DRONET, PRETRAINED_NAME)
 """Names ``orchardnav train baseline NAME`` accepts (also their registry names)."""
+BASELINE_HELP: dict[str, str] = {
+    ROSS2013: "baseline1: Ross et al. 2013 visual features + ridge regression (α by CV).",
+    DRONET: "baseline2: DroNet ResNet-8 on 128×128 RGB, trained like the latent policy.",
+    PRETRAINED_NAME: "baseline2 (pre-trained): DroNet's Keras weights (--weights), "
+    "converted, optionally fine-tuned (--finetune).",
+}
+"""One line per baseline, for listings and the CLI."""
 LABELS = ("command", "pilot_command")
 METRICS_FILE = "metrics.json"
 
@@ -357,7 +364,7 @@ def train_dronet(
         return out_dir
 
     if data is None:
-        raise OrchardNavError(f"{name}: training needs a dataset")
+        raise OrchardNavError(f"{name}: training needs a dataset (--data)")
     ds = open_dataset(data)
     if resume:
         prov = start_run(out_dir, run_cfg, cfg, Provenance(), resume=True)
@@ -431,6 +438,8 @@ def train_baseline(
     if name == ROSS2013:
         if resume:
             raise OrchardNavError("ross2013 fits in closed form: there is nothing to resume")
+        if data is None:
+            raise OrchardNavError("ross2013: training needs a dataset (--data)")
         return train_ross2013(data, out_dir, cfg, max_iteration, episodes, cache_dir)
     return train_dronet(data, out_dir, cfg, max_iteration, episodes, resume, cache_dir)
 
