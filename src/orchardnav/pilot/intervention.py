@@ -80,27 +80,29 @@ class WatchingPilot:
         self.ctrl_dt = ctrl_dt
         self.reset()
 
-    def _draw(self, mean_std: tuple[float, float]) -> float:
-        return max(0.1, float(self.rng.normal(*mean_std)))
+    def _draw(self, mean_std: tuple[float, float]) -> int:
+        """A delay drawn from (mean, std) s, as a whole number of ticks (at least 0.1 s)."""
+        delay = max(0.1, float(self.rng.normal(*mean_std)))
+        return max(1, math.ceil(delay / self.ctrl_dt - 1e-9))
 
     def reset(self) -> None:
         """The agent flies; nothing has been seen yet."""
         self.in_control = False
-        self._timer = 0.0
+        self._timer = 0
         self._delay = self._draw(self.cfg.reaction_delay)
         self.noise = 0.0
 
     def update(self, row: RowState, speed: float) -> bool:
         """Watch one tick; returns True while the pilot is in control."""
         if not self.in_control:
-            self._timer = self._timer + self.ctrl_dt if is_unsafe(row, speed, self.cfg) else 0.0
+            self._timer = self._timer + 1 if is_unsafe(row, speed, self.cfg) else 0
             if self._timer >= self._delay:
-                self.in_control, self._timer = True, 0.0
+                self.in_control, self._timer = True, 0
                 self._delay = self._draw(self.cfg.handback_delay)
         else:
-            self._timer = self._timer + self.ctrl_dt if is_safe(row, speed, self.cfg) else 0.0
+            self._timer = self._timer + 1 if is_safe(row, speed, self.cfg) else 0
             if self._timer >= self._delay:
-                self.in_control, self._timer = False, 0.0
+                self.in_control, self._timer = False, 0
                 self._delay = self._draw(self.cfg.reaction_delay)
         return self.in_control
 

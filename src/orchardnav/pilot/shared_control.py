@@ -20,6 +20,7 @@ from orchardnav.pilot.expert import Expert, ExpertConfig
 from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot
 from orchardnav.sim import constants as C
 from orchardnav.sim.env import OrchardRowEnv
+from orchardnav.sim.flight import OrchardSim
 
 
 @dataclass(frozen=True)
@@ -51,10 +52,8 @@ class SimulatedPilot:
         self.expert.reset()
         self.watch.reset()
 
-    def command(self, env: OrchardRowEnv) -> float:
+    def command(self, sim: OrchardSim) -> float:
         """The pilot's command this tick, in [-1, 1] (expert plus stick noise)."""
-        sim = env.sim
-        assert sim is not None
         s = sim.drone_state()
         circles = sim.field.near(float(s.pos[0]), float(s.pos[2]))
         a = self.expert.act(
@@ -124,6 +123,29 @@ TickSink = Callable[[dict[str, Any]], None]
 """Receives each tick: timestamp, image, state, command, controlled_by, pilot_command."""
 
 
+def fly_expert(sim: OrchardSim, pilot: SimulatedPilot, lane: int, rng: np.random.Generator) -> FlightLog:
+    """The pilot alone flies row ``lane`` of ``sim`` without rendering (for checks and maps)."""
+    sim.reset(lane, rng)
+    pilot.reset()
+    xy, commands = [], []
+    while not sim.collided and sim.time < sim.max_time and sim.data.qpos[0] <= sim.end_x:
+        xy.append((float(sim.data.qpos[0]), float(sim.data.qpos[1])))
+        commands.append(pilot.command(sim))
+        sim.step(commands[-1])
+    outcome = "collision" if sim.collided else ("complete" if sim.data.qpos[0] > sim.end_x else "timeout")
+    n = len(xy)
+    return FlightLog(
+        np.array(xy).reshape(n, 2),
+        np.ones(n, dtype=bool),
+        np.array(commands),
+        outcome,
+        float(sim.data.qpos[0]) - C.START_X,
+        sim.time,
+        0,
+        lane,
+    )
+
+
 def fly(
     env: OrchardRowEnv,
     agent: Controller | None,
@@ -142,7 +164,6 @@ def fly(
         seed: seeds the env's reset.
         options: env reset options (preset, row, season, …).
         on_tick: called with every tick before it is flown (e.g. a dataset recorder).
-        stop_on_collision: end the flight at a collision (else only at the end or time limit).
     """
     obs, info = env.reset(seed=seed, options=options)
     pilot.reset()
@@ -154,7 +175,7 @@ def fly(
     x_start = float(info["progress"])
     outcome = "timeout"
     while True:
-        pilot_cmd = pilot.command(env)
+        pilot_cmd = pilot.command(env.sim)  # type: ignore[arg-type]
         if agent is not None:
             was = pilot_flying
             pilot_flying = pilot.wants_control(info, speed)
@@ -181,8 +202,6 @@ def fly(
         obs, _, terminated, truncated, info = env.step(np.array([cmd], dtype=np.float32))
         if terminated or truncated:
             outcome = info.get("outcome", "timeout")
-            if outcome == "collision" and not stop_on_collision:
-                pass
             break
     return FlightLog(
         np.array(xy),

@@ -1,0 +1,108 @@
+import math
+
+import numpy as np
+import pytest
+
+from orchardnav.models.controller import ConstantController
+from orchardnav.pilot.expert import ExpertConfig, expert_yaw_rate
+from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot, is_safe, is_unsafe
+from orchardnav.pilot.shared_control import SimulatedPilot, fly, fly_expert
+from orchardnav.sim import OrchardSim, SimConfig
+from orchardnav.sim.env import OrchardRowEnv
+from orchardnav.sim.geometry import RowState
+from orchardnav.world import PRESETS, SEASONS, TIMES_OF_DAY, make_orchard
+
+
+def _row(**kw):
+    base = dict(
+        progress=10.0,
+        lateral_offset=0.0,
+        heading_error=0.0,
+        obstacle_ahead=math.inf,
+        clearance=2.0,
+        left_margin=1.5,
+        right_margin=1.5,
+        collided=False,
+    )
+    return RowState(**{**base, **kw})
+
+
+def test_expert_steers_away_from_a_branch_on_the_left():
+    # An obstacle on the left tree row reaching into the lane, 3 m ahead.
+    circles = np.array([[3.0, 1.2, 0.4, 3.05]])
+    rate = expert_yaw_rate(
+        np.array([0.0, 0.0, 1.8]), np.array([0.6, 0.0, 0.0]), 0.0, circles, 0.0, 3.05, ExpertConfig(), 0.3
+    )
+    assert rate < 0  # turn right
+
+
+def test_expert_returns_to_centre():
+    rate = expert_yaw_rate(
+        np.array([0.0, 1.0, 1.8]),
+        np.array([0.6, 0.0, 0.0]),
+        0.0,
+        np.zeros((0, 4)),
+        0.0,
+        3.05,
+        ExpertConfig(),
+        0.3,
+    )
+    assert rate < 0
+
+
+def test_danger_rules():
+    cfg = InterventionConfig()
+    assert not is_unsafe(_row(), 0.6, cfg) and is_safe(_row(), 0.6, cfg)
+    assert is_unsafe(_row(obstacle_ahead=0.5), 0.6, cfg)
+    assert is_unsafe(_row(left_margin=0.1), 0.6, cfg)
+    assert is_unsafe(_row(heading_error=math.radians(50)), 0.6, cfg)
+
+
+def test_takeover_after_reaction_delay_and_handback():
+    cfg = InterventionConfig(reaction_delay=(0.3, 0.0), handback_delay=(1.0, 0.0))
+    w = WatchingPilot(cfg, np.random.default_rng(0), 1 / 30)
+    steps = [w.update(_row(obstacle_ahead=0.5), 0.6) for _ in range(12)]
+    assert steps.index(True) == 8  # 9 ticks = 0.3 s
+    back = [w.update(_row(), 0.6) for _ in range(40)]
+    assert back.index(False) == 29
+
+
+def _fly_expert(preset, lane, season, tod, seed):
+    spec = make_orchard(preset=preset, seed=seed, season=season, time_of_day=tod)
+    sim = OrchardSim(spec, SimConfig())
+    log = fly_expert(sim, SimulatedPilot(seed=seed), lane, np.random.default_rng(seed))
+    sim.close()
+    return log
+
+
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_expert_flies_a_row_of_each_preset(preset):
+    log = _fly_expert(preset, 3, None, "noon", 5)
+    assert log.outcome == "complete", log.summary()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+@pytest.mark.parametrize("season", SEASONS)
+@pytest.mark.parametrize("tod", TIMES_OF_DAY)
+def test_expert_flies_every_season_and_time(preset, season, tod):
+    log = _fly_expert(preset, 2, season, tod, hash((preset, season, tod)) % 1000)
+    assert log.outcome == "complete", log.summary()
+
+
+def test_shared_control_pilot_rescues_a_straight_flyer():
+    env = OrchardRowEnv(sim_config=SimConfig(image_width=32, image_height=32))
+    ticks = []
+    log = fly(
+        env,
+        ConstantController(0.4),
+        SimulatedPilot(seed=1),
+        seed=0,
+        options={"row": 2, "row_length": 20.0},
+        on_tick=ticks.append,
+    )
+    env.close()
+    assert log.outcome == "complete"
+    assert log.interventions >= 1 and 0 < log.pilot_ticks < log.ticks
+    assert len(ticks) == log.ticks
+    assert {t["controlled_by"] for t in ticks} == {"agent", "pilot"}
