@@ -42,3 +42,16 @@ def data(as_json: bool = typer.Option(False, "--json", help="Print one JSON line
     from orchardnav.bench.data import bench_data
 
     emit(bench_data(), as_json)
+
+
+@app.command("sim")
+def sim(
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON line."),
+    preset: str = typer.Option("mixed", help="Orchard preset."),
+    ticks: int = typer.Option(600, help="Timed control ticks at 128×128."),
+    ticks_large: int = typer.Option(200, help="Timed control ticks at 640×480."),
+) -> None:
+    """Simulator speed: frames/s with the expert flying (physics, control and camera included)."""
+    from orchardnav.bench.sim import bench_sim
+
+    emit(bench_sim(preset=preset, ticks=ticks, ticks_large=ticks_large), as_json)
