@@ -10,6 +10,7 @@ import math
 
 import mujoco
 import numpy as np
+from scipy.ndimage import zoom
 
 from orchardnav.sim import constants as C
 from orchardnav.world.spec import OrchardSpec
@@ -33,7 +34,7 @@ def ground_texture(spec: OrchardSpec, seed: int) -> np.ndarray:
     base = np.where(grass[..., None], grass_rgb, soil)  # (n, 1, 3)
     noise = rng.normal(0.0, 1.0, (n, n, 1))
     # Coarse blotches plus fine grain, so the ground shows motion and texture.
-    coarse = np.kron(rng.normal(0.0, 1.0, (n // 16, n // 16, 1)), np.ones((16, 16, 1)))
+    coarse = zoom(rng.normal(0.0, 1.0, (n // 16, n // 16)), 16, order=1, mode="grid-wrap")[..., None]
     img = base * (1.0 + 0.10 * noise + 0.08 * coarse)
     return (np.clip(img, 0.0, 1.0) * 255).astype(np.uint8)
 
@@ -58,23 +59,27 @@ def _add_ground_and_sky(ms: mujoco.MjSpec, spec: OrchardSpec) -> None:
         nchannel=3,
     )
     tex.data = img.tobytes()
+    # MuJoCo repeats a uniform texture ``texrepeat`` times per two metres on a plane: one tile
+    # per row spacing.
     mat = ms.add_material(
         name="ground",
         texuniform=True,
-        texrepeat=[1.0 / spec.row_spacing, 1.0 / spec.row_spacing],
+        texrepeat=[2.0 / spec.row_spacing, 2.0 / spec.row_spacing],
         reflectance=0.0,
     )
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "ground"
-    half_x = spec.row_length / 2 + 60.0
-    half_y = spec.n_tree_rows * spec.row_spacing / 2 + 40.0
-    # Centre on a tree row (multiple of row_spacing) so the grass strips line up with the trees.
-    cy = round((spec.n_tree_rows - 1) / 2) * spec.row_spacing
-    cx = round(spec.row_length / 2 / spec.row_spacing) * spec.row_spacing
+    # Half sizes in whole row spacings and the centre on a tree row, so the texture tiles (one
+    # row spacing each) put their grass strips under the tree rows.
+    rs = spec.row_spacing
+    half_x = math.ceil((spec.row_length / 2 + 60.0) / rs) * rs
+    half_y = math.ceil((spec.n_tree_rows * rs / 2 + 40.0) / rs) * rs
+    cy = round((spec.n_tree_rows - 1) / 2) * rs
+    cx = round(spec.row_length / 2 / rs) * rs
     ms.worldbody.add_geom(
         name=C.GROUND_GEOM,
         type=mujoco.mjtGeom.mjGEOM_PLANE,
         size=[half_x, half_y, 0.1],
-        pos=[cx, cy + spec.row_spacing / 2, 0.0],
+        pos=[cx, cy, 0.0],
         material="ground",
         contype=0,
         conaffinity=1,
