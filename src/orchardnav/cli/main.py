@@ -19,7 +19,8 @@ app = typer.Typer(
 
 
 def _register() -> None:
-    from orchardnav.cli import bench, data, sim, train, world
+    from orchardnav.cli import bench, dagger, data, sim, train, world
+    from orchardnav.cli import eval as eval_cli
 
     app.add_typer(world.app, name="world")
     app.add_typer(sim.app, name="sim")
@@ -27,6 +28,8 @@ def _register() -> None:
     app.add_typer(train.app, name="train")
     app.add_typer(bench.app, name="bench")
     app.command("demo")(sim.demo)
+    app.command("dagger")(dagger.dagger)
+    app.add_typer(eval_cli.app, name="eval")
 
 
 _register()

@@ -1,0 +1,147 @@
+"""Metrics of flights under shared control (paper, Sec. 5): pure functions of per-tick arrays.
+
+A flight is described by ``x`` (N,) — position along the row, m — and ``pilot`` (N,) — True
+where the pilot flew that tick — plus its outcome. A *failure* of the agent is a take-over
+(an agent tick followed by a pilot tick) or a collision while the agent flew.
+
+* Intervention rate. The paper computes it per flight as the fraction of the flight's time the
+  pilot was in control; ticks are evenly spaced (30 Hz), so it is pilot ticks / ticks. An
+  iteration's rate pools its agent flights: Σ pilot ticks / Σ ticks, i.e. the share of the
+  iteration's flying time the pilot had to fly (long and short flights weigh by their time).
+  Both are reported; the per-flight values feed the box plot and the t-tests.
+* Interventions per 100 m: take-overs / distance flown along the row × 100.
+* Distance before a failure: the agent-flown distance from the start of the flight (or from
+  the pilot's hand-back) to each failure, m. Runs that end at the end of the row without a
+  failure are censored, so the mean distance between failures is taken as the agent-flown
+  distance / failures (the usual estimator for censored runs; ``None`` with no failure).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+COMMAND_BINS = np.linspace(-1.0, 1.0, 21)
+"""Bin edges of the command histograms, normalised command."""
+
+
+def autonomous_runs(x: np.ndarray, pilot: np.ndarray, collided: bool = False) -> list[tuple[float, bool]]:
+    """The agent's runs of a flight as (distance along the row, m; ended in a failure).
+
+    Args:
+        x: (N,) position along the row, m.
+        pilot: (N,) True where the pilot flew.
+        collided: the flight ended in a collision (a failure if the agent was flying).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    pilot = np.asarray(pilot, dtype=bool)
+    if x.shape != pilot.shape or x.ndim != 1:
+        raise ValueError(f"x and pilot must be equal-length 1-D arrays, got {x.shape} and {pilot.shape}")
+    runs: list[tuple[float, bool]] = []
+    n, i = len(x), 0
+    while i < n:
+        if pilot[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < n and not pilot[j + 1]:
+            j += 1
+        # The run is agent ticks i..j; it ends in a take-over when a pilot tick follows.
+        end = j + 1 if j + 1 < n else j
+        failed = j + 1 < n or collided
+        runs.append((float(x[end] - x[i]), failed))
+        i = j + 1
+    return runs
+
+
+def flight_metrics(x: np.ndarray, pilot: np.ndarray, outcome: str, distance: float | None = None) -> dict[str, Any]:
+    """Per-flight metrics (plain numbers for JSON).
+
+    Args:
+        x: (N,) position along the row, m.
+        pilot: (N,) True where the pilot flew.
+        outcome: ``complete``, ``collision`` or ``timeout``.
+        distance: distance flown along the row, m (default: from ``x``).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    pilot = np.asarray(pilot, dtype=bool)
+    n = len(pilot)
+    runs = autonomous_runs(x, pilot, collided=outcome == "collision")
+    interventions = int(np.sum(pilot[1:] & ~pilot[:-1])) + int(n > 0 and pilot[0])
+    if distance is None:
+        distance = float(x[-1] - x[0]) if n else 0.0
+    failures = [d for d, failed in runs if failed]
+    agent_distance = float(sum(d for d, _ in runs))
+    return {
+        "ticks": n,
+        "pilot_ticks": int(pilot.sum()),
+        "intervention_rate": float(pilot.mean()) if n else 0.0,
+        "interventions": interventions,
+        "distance_m": float(distance),
+        "agent_distance_m": agent_distance,
+        "interventions_per_100m": 100.0 * interventions / distance if distance > 0 else None,
+        "failures": len(failures),
+        "failure_distances_m": failures,
+        "outcome": outcome,
+    }
+
+
+def command_histogram(commands: np.ndarray, pilot: np.ndarray) -> dict[str, list]:
+    """Counts of the commands flown by the agent and by the pilot in ``COMMAND_BINS``."""
+    commands = np.clip(np.asarray(commands, dtype=np.float64), -1.0, 1.0)
+    pilot = np.asarray(pilot, dtype=bool)
+    agent_counts, _ = np.histogram(commands[~pilot], COMMAND_BINS)
+    pilot_counts, _ = np.histogram(commands[pilot], COMMAND_BINS)
+    return {"bins": COMMAND_BINS.tolist(), "agent": agent_counts.tolist(), "pilot": pilot_counts.tolist()}
+
+
+def pooled_metrics(flights: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """An iteration's metrics from its flights' ``flight_metrics``.
+
+    ``intervention_rate`` pools the ticks (Σ pilot / Σ ticks); ``intervention_rates`` lists the
+    per-flight values (the paper's box plots).
+    """
+    ticks = sum(f["ticks"] for f in flights)
+    pilot = sum(f["pilot_ticks"] for f in flights)
+    distance = sum(f["distance_m"] for f in flights)
+    agent_distance = sum(f["agent_distance_m"] for f in flights)
+    interventions = sum(f["interventions"] for f in flights)
+    failures = [d for f in flights for d in f["failure_distances_m"]]
+    rates = [f["intervention_rate"] for f in flights]
+    return {
+        "flights": len(flights),
+        "ticks": ticks,
+        "pilot_ticks": pilot,
+        "intervention_rate": pilot / ticks if ticks else 0.0,
+        "intervention_rates": rates,
+        "intervention_rate_mean": float(np.mean(rates)) if rates else 0.0,
+        "intervention_rate_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else 0.0,
+        "interventions": interventions,
+        "distance_m": distance,
+        "agent_distance_m": agent_distance,
+        "interventions_per_100m": 100.0 * interventions / distance if distance > 0 else None,
+        "failures": len(failures),
+        "failure_distances_m": failures,
+        "mean_distance_between_failures_m": agent_distance / len(failures) if failures else None,
+        "collisions": sum(f["outcome"] == "collision" for f in flights),
+        "completed": sum(f["outcome"] == "complete" for f in flights),
+    }
+
+
+def welch_ttest(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
+    """Welch's two-sample t-test (unequal variances), two-sided: t, p and degrees of freedom.
+
+    The paper compares per-flight intervention rates of two controllers this way (α = 10 %).
+    """
+    from scipy import stats
+
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if len(a) < 2 or len(b) < 2:
+        raise ValueError(f"each sample needs ≥ 2 values, got {len(a)} and {len(b)}")
+    res = stats.ttest_ind(a, b, equal_var=False)
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    dof = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1)) if va + vb > 0 else math.nan
+    return {"t": float(res.statistic), "p": float(res.pvalue), "dof": float(dof)}

@@ -1,0 +1,83 @@
+"""Figures drawn from saved results (metrics JSON, flight ``.json``/``.npz``), never live objects."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from orchardnav.eval.rollout import FlightResult  # noqa: E402
+
+
+def flight_map(result: FlightResult, path: str | Path) -> Path:
+    """Top-down map of one flight: the orchard it flew, the pilot's segments red, the agent's cyan."""
+    from orchardnav.world.generate import OrchardOptions, make_orchard
+    from orchardnav.world.topdown import Track, save_map
+
+    s = result.spec
+    spec = make_orchard(OrchardOptions(preset=s.preset, season=s.season, time_of_day=s.time_of_day,
+                                       weather=s.weather, seed=s.orchard_seed, row_length=s.row_length))
+    m = result.metrics
+    rate = m.get("intervention_rate")
+    label = f"{s.key}: {m['outcome']}, {m['distance_m']:.1f} m" + (
+        f", {m['interventions']} take-overs, {100 * rate:.1f} % pilot" if rate is not None else "")
+    end = "x" if m["outcome"] == "collision" else ""
+    return save_map(spec, path, [Track(result.xy, result.pilot, label, end)], lanes=[s.row])
+
+
+def _load(paths: Sequence[str | Path]) -> list[dict]:
+    return [json.loads(Path(p).read_text()) for p in paths]
+
+
+def intervention_boxplot(metrics_paths: Sequence[str | Path], path: str | Path) -> Path | None:
+    """Box plot of the per-flight intervention rates of each iteration (the paper's Fig. 6 style).
+
+    Returns None (and draws nothing) when no iteration has agent flights.
+    """
+    docs = [d for d in _load(metrics_paths) if "rollouts" in d]
+    if not docs:
+        return None
+    rates = [100.0 * np.asarray(d["rollouts"]["intervention_rates"]) for d in docs]
+    names = [str(d["iteration"]) for d in docs]
+    fig, ax = plt.subplots(figsize=(1.2 * len(docs) + 2.5, 3.5))
+    ax.boxplot(rates, showmeans=True)
+    ax.set_xticks(range(1, len(names) + 1), names)
+    for i, (r, d) in enumerate(zip(rates, docs, strict=True), start=1):
+        ax.scatter(np.full(len(r), i), r, s=10, color="k", alpha=0.5, zorder=3)
+        ax.annotate(f"{100 * d['rollouts']['intervention_rate']:.1f} %", (i, 0), textcoords="offset points",
+                    xytext=(0, -28), ha="center", fontsize=8)
+    ax.set_xlabel("iteration (pooled rate below)")
+    ax.set_ylabel("intervention rate per flight (%)")
+    ax.set_ylim(bottom=0)
+    path = Path(path)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def command_histograms(metrics_paths: Sequence[str | Path], path: str | Path) -> Path:
+    """The commands flown per iteration, agent and pilot ticks stacked (density per iteration)."""
+    docs = _load(metrics_paths)
+    fig, axes = plt.subplots(1, len(docs), figsize=(3.0 * len(docs), 2.8), sharey=True, squeeze=False)
+    for ax, d in zip(axes[0], docs, strict=True):
+        h = d["commands"]
+        bins = np.asarray(h["bins"])
+        centres, width = 0.5 * (bins[1:] + bins[:-1]), np.diff(bins)
+        total = max(1, sum(h["agent"]) + sum(h["pilot"]))
+        ax.bar(centres, np.asarray(h["agent"]) / total, width, color="tab:cyan", label="agent")
+        ax.bar(centres, np.asarray(h["pilot"]) / total, width, bottom=np.asarray(h["agent"]) / total,
+               color="tab:red", label="pilot")
+        ax.set_title(f"iteration {d['iteration']}")
+        ax.set_xlabel("command")
+    axes[0][0].set_ylabel("share of ticks")
+    axes[0][0].legend(fontsize=8)
+    path = Path(path)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path

@@ -1,0 +1,338 @@
+"""Flights in parallel processes: the pilot demonstrating, the agent under the pilot's watch, or
+the agent alone.
+
+Each flight is a `FlightSpec`. `run_flights` flies a list of them in a spawn pool (MuJoCo's EGL
+contexts don't survive a fork): every worker builds its own env and loads the controller from
+its run folder once, records every tick into its own one-episode dataset (a *shard*,
+``<out>/shards/<key>/``) and writes the flight's track and metrics to ``<out>/flights/<key>.json``
+and ``.npz``, the JSON last. A flight whose JSON exists is done and is not flown again, so a
+killed batch resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from orchardnav.config import from_dict, to_dict
+from orchardnav.keys import AGENT
+from orchardnav.pilot.shared_control import FlightLog, PilotConfig, SimulatedPilot, fly
+from orchardnav.sim.flight import SimConfig
+
+log = logging.getLogger(__name__)
+
+MODES = ("demonstrate", "shared", "alone")
+"""``demonstrate``: the pilot flies the whole row; ``shared``: the agent flies, the pilot takes
+over when unsafe (a roll-out of Algorithm 1); ``alone``: the agent flies, nobody watches."""
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    """One flight to fly."""
+
+    key: str
+    """Unique name of the flight in its batch (file names), e.g. ``it1-r3-0``."""
+    mode: str = "shared"
+    """One of ``MODES``."""
+    controller: str | None = None
+    """Run folder of the learned controller (``load_controller``); None when demonstrating."""
+    controller_name: str = "vae"
+    """Name recorded with the episode (``EpisodeMeta.controller``)."""
+    preset: str = "mixed"
+    """Orchard preset."""
+    row: int = 0
+    """Flight row (lane)."""
+    season: str | None = None
+    """Season; None: the preset's."""
+    time_of_day: str = "noon"
+    """Time of day."""
+    weather: str = "sunny"
+    """Weather."""
+    orchard_seed: int = 0
+    """Seed of the orchard layout."""
+    row_length: float | None = None
+    """Row length, m; None: the preset's."""
+    speed: float = 0.6
+    """Forward speed, m/s."""
+    seed: int = 0
+    """Seeds the flight (disturbances, start) and the pilot."""
+    iteration: int = 0
+    """Imitation iteration recorded with every tick."""
+    tags: tuple[str, ...] = ()
+    """Episode tags."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.mode != "demonstrate" and not self.controller:
+            raise ValueError(f"a {self.mode!r} flight needs a controller run folder")
+        if not self.key or "/" in self.key:
+            raise ValueError(f"key must be a non-empty file name, got {self.key!r}")
+
+    def reset_options(self) -> dict[str, Any]:
+        """The env's ``reset`` options for this flight."""
+        return {
+            "preset": self.preset, "row": self.row, "season": self.season,
+            "time_of_day": self.time_of_day, "weather": self.weather,
+            "orchard_seed": self.orchard_seed, "row_length": self.row_length, "speed": self.speed,
+        }
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """How flights are flown and recorded (the same for every flight of a batch)."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    """The simulated drone and camera."""
+    pilot: PilotConfig = field(default_factory=PilotConfig)
+    """The simulated pilot."""
+    record: bool = True
+    """Record every tick into the flight's shard dataset."""
+    codec: str = "jpeg"
+    """Frame codec of the shards."""
+
+
+@dataclass
+class FlightResult:
+    """A flown flight: its spec, metrics and per-tick track."""
+
+    spec: FlightSpec
+    metrics: dict[str, Any]
+    """``eval.metrics.flight_metrics`` plus ``outcome``, ``time_s``, ``row``."""
+    xy: np.ndarray
+    """(N, 2) positions, world ENU, m."""
+    pilot: np.ndarray
+    """(N,) True where the pilot flew."""
+    commands: np.ndarray
+    """(N,) commands that flew."""
+    shard: Path | None = None
+    """The flight's one-episode dataset, when recorded."""
+
+
+# -- one flight (runs in a worker) ---------------------------------------------------------------
+
+_ENV: dict[str, Any] = {}
+_CONTROLLERS: dict[str, Any] = {}
+
+
+def _env(sim_cfg: SimConfig):
+    from orchardnav.sim.env import OrchardRowEnv
+
+    key = json.dumps(to_dict(sim_cfg), sort_keys=True)
+    if key not in _ENV:
+        for env in _ENV.values():
+            env.close()
+        _ENV.clear()
+        _ENV[key] = OrchardRowEnv(sim_config=sim_cfg)
+    return _ENV[key]
+
+
+def _controller(run_dir: str):
+    from orchardnav.models.registry import load_controller
+
+    path = str(Path(run_dir).resolve())
+    stamp = os.stat(Path(path) / "model.safetensors").st_mtime_ns
+    if (path, stamp) not in _CONTROLLERS:
+        _CONTROLLERS.clear()
+        _CONTROLLERS[(path, stamp)] = load_controller(path)
+    return _CONTROLLERS[(path, stamp)]
+
+
+def fly_alone(env, agent, seed: int, options: dict[str, Any], on_tick=None) -> FlightLog:
+    """The agent flies the row with nobody watching, until a collision, the end or the time limit."""
+    obs, info = env.reset(seed=seed, options=options)
+    agent.reset()
+    xy, commands = [], []
+    x_start = float(info["progress"])
+    while True:
+        cmd = float(np.clip(agent.select_action(obs), -1.0, 1.0))
+        if not math.isfinite(cmd):
+            raise ValueError(f"controller returned a non-finite command {cmd}")
+        if on_tick is not None:
+            on_tick({"timestamp": float(info["time"]), "image": obs["image"], "state": obs["state"],
+                     "command": cmd, "controlled_by": AGENT, "pilot_command": math.nan})
+        xy.append((float(env.sim.data.qpos[0]), float(env.sim.data.qpos[1])))
+        commands.append(cmd)
+        obs, _, terminated, truncated, info = env.step(np.array([cmd], dtype=np.float32))
+        if terminated or truncated:
+            break
+    n = len(xy)
+    fails = [float(info["progress"]) - x_start] if info.get("outcome") == "collision" else []
+    return FlightLog(np.array(xy).reshape(n, 2), np.zeros(n, dtype=bool), np.array(commands),
+                     info.get("outcome", "timeout"), float(info["progress"]) - x_start,
+                     float(info["time"]), 0, int(info["row"]), fails)
+
+
+def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResult:
+    """Fly one flight in this process, record it, and write its result files."""
+    from orchardnav.data.recorder import Recorder
+    from orchardnav.data.schema import EpisodeMeta
+    from orchardnav.eval.metrics import flight_metrics
+
+    out_dir = Path(out_dir)
+    done = load_result(out_dir, spec.key)
+    if done is not None:
+        return done
+    env = _env(cfg.sim)
+    agent = _controller(spec.controller) if spec.controller else None
+    shard = out_dir / "shards" / spec.key
+    if shard.exists():
+        shutil.rmtree(shard)  # a flight cut by a kill: fly it again from the start
+    rec = None
+    on_tick = None
+    if cfg.record:
+        shard.parent.mkdir(parents=True, exist_ok=True)
+        rec = Recorder(shard, codec=cfg.codec, fsync_interval_s=None)
+        rec.begin_episode(EpisodeMeta(
+            source="sim", preset=spec.preset, row=spec.row, season=spec.season,
+            time_of_day=spec.time_of_day, weather=spec.weather,
+            controller="expert" if agent is None else spec.controller_name,
+            checkpoint=spec.controller, speed=spec.speed, seed=spec.seed, iteration=spec.iteration,
+            tags=(*spec.tags, f"flight:{spec.key}"), config=to_dict(spec),
+        ))
+
+        def on_tick(t: dict[str, Any]) -> None:
+            rec.append(timestamp=t["timestamp"], image=t["image"], state=t["state"], command=t["command"],
+                       controlled_by=t["controlled_by"], pilot_command=t["pilot_command"])
+
+    try:
+        if spec.mode == "alone":
+            flight = fly_alone(env, agent, spec.seed, spec.reset_options(), on_tick)
+        else:
+            pilot = SimulatedPilot(cfg.pilot, seed=spec.seed, ctrl_dt=cfg.sim.ctrl_dt)
+            flight = fly(env, agent if spec.mode == "shared" else None, pilot, spec.seed,
+                         spec.reset_options(), on_tick)
+        # Failures are judged on the agent's ticks only: a demonstration has none.
+        judged = flight.pilot if spec.mode != "demonstrate" else np.ones(flight.ticks, bool)
+        metrics = flight_metrics(flight.xy[:, 0], judged, flight.outcome, flight.distance)
+        if spec.mode == "demonstrate":
+            metrics.update(intervention_rate=None, interventions=0, interventions_per_100m=None)
+        metrics.update(time_s=flight.time, row=flight.row)
+        if rec is not None:
+            rec.end_episode(extra={k: metrics[k] for k in ("outcome", "distance_m", "interventions")})
+    finally:
+        if rec is not None:
+            rec.close()
+    result = FlightResult(spec, metrics, flight.xy, flight.pilot, flight.commands,
+                          shard if cfg.record else None)
+    save_result(out_dir, result)
+    return result
+
+
+# -- result files --------------------------------------------------------------------------------
+
+
+def save_result(out_dir: Path, result: FlightResult) -> None:
+    """``flights/<key>.npz`` (track) then ``flights/<key>.json`` (spec + metrics), atomically."""
+    folder = Path(out_dir) / "flights"
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / f".{result.spec.key}.npz.tmp"
+    with open(tmp, "wb") as f:
+        np.savez(f, xy=result.xy, pilot=result.pilot, commands=result.commands)
+    os.replace(tmp, folder / f"{result.spec.key}.npz")
+    doc = {"spec": to_dict(result.spec), "metrics": result.metrics,
+           "shard": str(result.shard) if result.shard else None}
+    tmp = folder / f".{result.spec.key}.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, folder / f"{result.spec.key}.json")
+
+
+def load_result(out_dir: Path, key: str) -> FlightResult | None:
+    """The saved result of flight ``key`` in ``out_dir``, or None if it was not finished."""
+    folder = Path(out_dir) / "flights"
+    path = folder / f"{key}.json"
+    if not path.is_file():
+        return None
+    doc = json.loads(path.read_text())
+    with np.load(folder / f"{key}.npz") as z:
+        xy, pilot, commands = z["xy"], z["pilot"], z["commands"]
+    spec = from_dict(FlightSpec, doc["spec"])
+    return FlightResult(spec, doc["metrics"], xy, pilot, commands,
+                        Path(doc["shard"]) if doc.get("shard") else None)
+
+
+# -- many flights --------------------------------------------------------------------------------
+
+
+def _init_worker() -> None:
+    import torch
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    torch.set_num_threads(1)
+
+
+def _work(args: tuple[FlightSpec, RolloutConfig, str]) -> FlightResult:
+    spec, cfg, out_dir = args
+    return fly_spec(spec, cfg, Path(out_dir))
+
+
+def default_workers() -> int:
+    """One worker per core (a renderer takes one core)."""
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+def run_flights(
+    specs: Sequence[FlightSpec],
+    cfg: RolloutConfig,
+    out_dir: str | Path,
+    workers: int | None = None,
+    progress: bool = True,
+    desc: str = "flights",
+) -> list[FlightResult]:
+    """Fly ``specs`` (resuming: finished flights are read back, not flown) in ``workers`` processes.
+
+    Args:
+        specs: the flights; keys must be unique.
+        cfg: how to fly and record.
+        out_dir: where ``flights/`` and ``shards/`` go.
+        workers: processes (default: the number of cores); 1 flies in this process.
+        progress: a tqdm bar over the flights.
+
+    Returns:
+        The results in the order of ``specs``.
+    """
+    from tqdm.auto import tqdm
+
+    keys = [s.key for s in specs]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"flight keys must be unique, got {keys}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    workers = default_workers() if workers is None else workers
+    if workers < 1:
+        raise ValueError(f"workers must be ≥ 1, got {workers}")
+    results: dict[str, FlightResult] = {}
+    todo = []
+    for s in specs:
+        done = load_result(out_dir, s.key)
+        if done is not None:
+            results[s.key] = done
+        else:
+            todo.append(s)
+    bar = tqdm(total=len(specs), initial=len(results), desc=desc, disable=not progress, leave=False)
+    try:
+        if todo and (workers == 1 or len(todo) == 1):
+            for s in todo:
+                results[s.key] = fly_spec(s, cfg, out_dir)
+                bar.update()
+        elif todo:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(min(workers, len(todo)), initializer=_init_worker) as pool:
+                for r in pool.imap_unordered(_work, [(s, cfg, str(out_dir)) for s in todo]):
+                    results[r.spec.key] = r
+                    bar.update()
+    finally:
+        bar.close()
+    return [results[k] for k in keys]
