@@ -38,6 +38,7 @@ _register()
 def main() -> None:
     """Entry point: a project error becomes one line on stderr and exit code 2."""
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL's start-up notice
     try:
         app()
     except OrchardNavError as exc:
