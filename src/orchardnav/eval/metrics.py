@@ -57,7 +57,9 @@ def autonomous_runs(x: np.ndarray, pilot: np.ndarray, collided: bool = False) ->
     return runs
 
 
-def flight_metrics(x: np.ndarray, pilot: np.ndarray, outcome: str, distance: float | None = None) -> dict[str, Any]:
+def flight_metrics(
+    x: np.ndarray, pilot: np.ndarray, outcome: str, distance: float | None = None
+) -> dict[str, Any]:
     """Per-flight metrics (plain numbers for JSON).
 
     Args:

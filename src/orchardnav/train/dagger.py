@@ -211,7 +211,9 @@ def iteration_dir(workdir: Path, iteration: int | str) -> Path:
     return Path(workdir) / (iteration if isinstance(iteration, str) else f"iter_{iteration}")
 
 
-def flight_specs(profile: DaggerProfile, iteration: int | str, controller_run: Path | None) -> list[FlightSpec]:
+def flight_specs(
+    profile: DaggerProfile, iteration: int | str, controller_run: Path | None
+) -> list[FlightSpec]:
     """The flights of one iteration: the pilot's (iteration 0) or the agent's under watch.
 
     Conditions (season, time of day, weather) are drawn per flight from the profile's lists,
@@ -308,6 +310,9 @@ def aggregate(workdir: str | Path, results: list[FlightResult]) -> list[int]:
     for r in results:
         if r.shard is not None and r.shard.exists():
             shutil.rmtree(r.shard)
+    for r in results:
+        if r.shard is not None and r.shard.parent.is_dir() and not any(r.shard.parent.iterdir()):
+            r.shard.parent.rmdir()
     return [have[f"flight:{r.spec.key}"] for r in results]
 
 
@@ -357,7 +362,8 @@ def fit(profile: DaggerProfile, iteration: int, workdir: str | Path) -> Path:
 
     vae_cfg = _seeded(profile.vae, profile.seed)
     if iteration == 0 or profile.retrain_vae:
-        _train(here / "vae", lambda resume: train_vae(ds, here / "vae", vae_cfg, episodes=frames, resume=resume))
+        _train(here / "vae", lambda resume: train_vae(ds, here / "vae", vae_cfg, episodes=frames,
+                                                      resume=resume))
     vae_run = vae_run_for(workdir, iteration)
     pol_cfg = _seeded(profile.policy, profile.seed + iteration)
     return _train(here / "policy", lambda resume: train_policy(

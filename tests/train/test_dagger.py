@@ -1,0 +1,138 @@
+"""The imitation loop: a tiny profile (one short row, one iteration) end to end, resume, refusal."""
+
+import json
+
+import numpy as np
+import pytest
+
+from orchardnav.config import load_yaml
+from orchardnav.data.reader import FlightDataset
+from orchardnav.errors import OrchardNavError
+from orchardnav.keys import PILOT
+from orchardnav.train.dagger import (
+    PROFILE_FILE,
+    DaggerProfile,
+    aggregate,
+    flight_specs,
+    get_profile,
+    label,
+    paper_profile,
+    quick_profile,
+    run_dagger,
+    tiny_profile,
+)
+
+pytestmark = pytest.mark.filterwarnings("ignore:no validation set")
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    workdir = tmp_path_factory.mktemp("dagger") / "w"
+    summary = run_dagger(workdir, tiny_profile(), workers=1, progress=False)
+    return workdir, summary
+
+
+def test_tiny_loop_runs_end_to_end(tiny_run):
+    workdir, summary = tiny_run
+    assert [r["iteration"] for r in summary["iterations"]] == [0, 1]
+    for k in (0, 1):
+        here = workdir / f"iter_{k}"
+        assert (here / "policy" / "model.safetensors").is_file()
+        assert list((here / "maps").glob("*.png"))
+        doc = json.loads((here / "metrics.json").read_text())
+        assert doc["iteration"] == k and doc["flights"]
+    assert (workdir / "iter_0" / "vae" / "model.safetensors").is_file()
+    it1 = json.loads((workdir / "iter_1" / "metrics.json").read_text())
+    r = it1["rollouts"]
+    assert r["intervention_rate"] == pytest.approx(r["pilot_ticks"] / r["ticks"])
+    assert len(r["intervention_rates"]) == r["flights"] == 1
+    assert (workdir / "summary.json").is_file() and (workdir / "intervention_rate.png").is_file()
+    assert load_yaml(DaggerProfile, workdir / PROFILE_FILE) == tiny_profile()
+
+
+def test_dataset_holds_every_tick_labelled_by_who_flew(tiny_run):
+    workdir, _ = tiny_run
+    ds = FlightDataset(workdir / "dataset")
+    assert len(ds.episode_ids) == 2 and sorted(e.meta.iteration for e in ds.episodes) == [0, 1]
+    ticks = ds.ticks()
+    it0 = ticks[ticks["iteration"] == 0]
+    assert (it0["controlled_by"] == PILOT).all()
+    agg = json.loads((workdir / "iter_1" / "aggregate.json").read_text())
+    it1 = ticks[ticks["iteration"] == 1]
+    assert agg["demonstrations"] == int((it1["controlled_by"] == PILOT).sum())
+    assert not (workdir / "iter_0" / "shards").exists()
+
+
+def test_rerun_of_a_finished_workdir_changes_nothing(tiny_run):
+    workdir, summary = tiny_run
+    before = {p: p.stat().st_mtime_ns for p in workdir.rglob("*") if p.is_file()}
+    assert run_dagger(workdir, tiny_profile(), workers=1, progress=False) == summary
+    after = {p: p.stat().st_mtime_ns for p in workdir.rglob("*") if p.is_file()}
+    assert before == after
+
+
+def test_another_profile_on_the_same_workdir_is_refused(tiny_run):
+    workdir, _ = tiny_run
+    other = get_profile("tiny", iterations=2)
+    with pytest.raises(OrchardNavError, match="iterations"):
+        run_dagger(workdir, other, workers=1, progress=False)
+
+
+def test_a_cut_iteration_resumes_without_flying_again(tiny_run, tmp_path):
+    import shutil
+
+    workdir, summary = tiny_run
+    copy = tmp_path / "w"
+    shutil.copytree(workdir, copy)
+    # Cut after the flights of iteration 1 were flown and aggregated, before the fit ended.
+    for name in ("summary.json", "iter_1/metrics.json", "iter_1/fit.json"):
+        (copy / name).unlink()
+    shutil.rmtree(copy / "iter_1" / "policy")
+    flights = copy / "iter_1" / "flights" / "it1-r2-0.json"
+    stamp = flights.stat().st_mtime_ns
+    again = run_dagger(copy, tiny_profile(), workers=1, progress=False)
+    assert flights.stat().st_mtime_ns == stamp
+    assert len(FlightDataset(copy / "dataset").episode_ids) == 2
+    assert again["iterations"][1]["intervention_rate"] == summary["iterations"][1]["intervention_rate"]
+
+
+def test_aggregate_adds_each_flight_once(tiny_run, tmp_path):
+    from orchardnav.eval.rollout import load_result
+
+    workdir, _ = tiny_run
+    res = load_result(workdir / "iter_1", "it1-r2-0")
+    ids = aggregate(workdir, [res])  # already in: found by its flight tag, nothing added
+    assert ids == json.loads((workdir / "iter_1" / "aggregate.json").read_text())["episodes"]
+    assert len(FlightDataset(workdir / "dataset").episode_ids) == 2
+    counts = label([res])
+    assert counts["demonstrations"] == int(res.pilot.sum())
+    assert counts["frames"] == len(res.pilot)
+
+
+def test_profiles_plan_the_papers_scale():
+    paper = paper_profile()
+    specs0 = flight_specs(paper, 0, None)
+    assert len(specs0) == 30 and sum("vae-only" not in s.tags for s in specs0) == 6
+    assert {s.row for s in specs0} == set(range(6))
+    assert {s.season for s in specs0} <= {"summer", "autumn", "winter"}
+    assert len({(s.season, s.time_of_day, s.weather) for s in specs0}) > 5
+    specs1 = flight_specs(paper, 1, "run")
+    assert len(specs1) == 6 and all(s.mode == "shared" for s in specs1)
+    assert len({s.seed for s in specs0 + specs1}) == 36
+    assert paper.iterations == 3 and quick_profile().iterations == 3
+    ticks_per_flight = (73.15 + 2.0) / paper.sim.speed * paper.sim.ctrl_hz
+    assert 100_000 < 30 * ticks_per_flight < 120_000  # ≈110k VAE images
+    assert 20_000 < 6 * ticks_per_flight < 26_000  # ≈24k initial demonstrations
+
+
+def test_profile_checks_its_fields():
+    with pytest.raises(OrchardNavError):
+        get_profile("tiny", controller="nope")
+    with pytest.raises(OrchardNavError, match="unknown profile"):
+        get_profile("huge")
+
+
+def test_flights_of_an_iteration_are_deterministic():
+    a, b = flight_specs(quick_profile(), 2, "r"), flight_specs(quick_profile(), 2, "r")
+    assert a == b
+    assert np.unique([s.key for s in a]).size == len(a)
