@@ -46,6 +46,7 @@ from orchardnav.errors import OrchardNavError
 from orchardnav.eval.rollout import FlightResult, FlightSpec, RolloutConfig, run_flights
 from orchardnav.models.policy import PolicyConfig
 from orchardnav.models.vae import VAEConfig
+from orchardnav.pilot.expert import ExpertConfig
 from orchardnav.pilot.intervention import InterventionConfig
 from orchardnav.pilot.shared_control import PilotConfig
 from orchardnav.sim.flight import SimConfig
@@ -136,9 +137,14 @@ class DaggerProfile:
 # to the side) are those of a pilot who lets the agent fly close; with yaw-only steering at
 # 0.6 m/s (turn radius ≈ 0.8 m) a drone drifting into a canopy is often past saving by then, and
 # a flight that ends in a tree stops the roll-out and hands the loop no recovery to learn. The
-# paper's pilot always saved the drone, so the loop's pilot steps in earlier.
+# paper's pilot always saved the drone, so the loop's pilot steps in earlier. The expert's
+# default heading gain (2.2 /s) weaves: at 0.6 m/s it swings between full left and full right
+# every ≈4 s (command std ≈ 0.6 over a row) while holding the lane no better than a gain of
+# 1.2 /s (std ≈ 0.3, same largest offset, every row completed); a weaving teacher is hard to
+# imitate from single frames, so the loop's pilot steers with 1.2 /s.
 LOOP_PILOT = PilotConfig(
-    intervention=InterventionConfig(ttc_takeover=2.5, side_takeover=0.5, ttc_safe=4.0, side_safe=0.8)
+    expert=ExpertConfig(heading_gain=1.2),
+    intervention=InterventionConfig(ttc_takeover=2.5, side_takeover=0.5, ttc_safe=4.0, side_safe=0.8),
 )
 
 
@@ -151,7 +157,7 @@ def paper_profile() -> DaggerProfile:
 def quick_profile() -> DaggerProfile:
     """Scaled down for a 2-core CPU (≤ 20 min end to end): 20 m rows, a 64×64 camera and a
     small VAE, few epochs. Same loop, same metrics."""
-    trainer = TrainerConfig(epochs=4, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
+    trainer = TrainerConfig(epochs=5, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
     return DaggerProfile(
         name="quick",
         row_length=20.0,
@@ -163,7 +169,7 @@ def quick_profile() -> DaggerProfile:
                            trainer=trainer, recon_grid=8),
         policy=PolicyTrainConfig(
             model=PolicyConfig(hidden=(256, 256)),
-            trainer=dataclasses.replace(trainer, epochs=30, batch_size=128, patience=8),
+            trainer=dataclasses.replace(trainer, epochs=20, batch_size=128, patience=5),
         ),
     )
 
