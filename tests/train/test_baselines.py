@@ -98,7 +98,7 @@ def test_ross2013_run_fits_and_flies(tiny_dataset, tmp_path) -> None:
 def _dronet_cfg(epochs: int = 2) -> DroNetTrainConfig:
     return DroNetTrainConfig(
         model=DroNetConfig(image_size=32, widths=(4, 8, 8)),
-        trainer=fast_trainer(epochs=epochs),
+        trainer=fast_trainer(epochs=epochs, max_steps_per_epoch=2),
         frame_size=32,
     )
 
@@ -210,6 +210,8 @@ def test_cli_trains_each_baseline_with_generated_flags(tiny_dataset, tmp_path) -
             "8",
             "--device",
             "cpu",
+            "--max-steps-per-epoch",
+            "1",
         ],
     )
     assert res.exit_code == 0, res.output
