@@ -466,13 +466,13 @@ def run_dagger(
         if not metrics_path.exists():
             results = roll_out(profile, k, workdir, policy, workers, progress)
             counts = label(results)
+            draw_maps(results, here / "maps")
             agg = here / "aggregate.json"
             if not agg.exists():
                 _write_json(agg, {"episodes": aggregate(workdir, results), **counts})
             if not (here / "fit.json").exists():
                 run = fit(profile, k, workdir)
                 _write_json(here / "fit.json", {"policy": str(run)})
-            draw_maps(results, here / "maps")
             doc = iteration_metrics(results, counts)
             doc["iteration"] = k
             doc["controller_flown"] = str(policy) if policy else None
