@@ -216,3 +216,73 @@ def test_cli_trains_each_baseline_with_generated_flags(tiny_dataset, tmp_path) -
     )
     assert res.exit_code == 0, res.output
     assert isinstance(load_controller(tmp_path / "d"), DroNetController)
+
+
+# --- closed loop (slow) -------------------------------------------------------------------
+
+CLOSED_LOOP_FLIGHTS = 6
+"""Unwatched flights per controller (rows 0–5 of the training orchard, one each)."""
+
+
+@pytest.fixture(scope="module")
+def closed_loop_runs(tmp_path_factory):
+    """The quick profile's pilot demonstrations (6 rows × 20 m), and both baselines fitted on
+    them: ross2013 as configured by default, dronet at the quick profile's 64 px camera with
+    its trainer (a 128 px ResNet-8 trains too slowly on a 2-core CPU for a test)."""
+    import dataclasses
+
+    from orchardnav.data.reader import FlightDataset
+    from orchardnav.train.dagger import DATASET_DIR, aggregate, quick_profile, roll_out
+
+    workdir = tmp_path_factory.mktemp("baselines_closed_loop")
+    profile = dataclasses.replace(quick_profile(), iterations=0)
+    aggregate(workdir, roll_out(profile, 0, workdir, workers=None, progress=False))
+    ds = FlightDataset(workdir / DATASET_DIR)
+    ross = train_baseline("ross2013", ds, workdir / "ross2013", Ross2013TrainConfig(progress=False))
+    side = profile.sim.image_width
+    dronet_cfg = DroNetTrainConfig(
+        model=DroNetConfig(image_size=side),
+        frame_size=side,
+        trainer=dataclasses.replace(profile.policy.trainer, epochs=8, lr=1e-3, batch_size=32),
+    )
+    dronet = train_baseline("dronet", ds, workdir / "dronet", dronet_cfg)
+    return profile, {"ross2013": ross, "dronet": dronet}
+
+
+@pytest.fixture(scope="module")
+def closed_loop_distances(closed_loop_runs):
+    """Distance flown alone (m) per controller, the same rows and seeds for each."""
+    from orchardnav.eval.rollout import fly_alone
+    from orchardnav.models.controller import ConstantController
+    from orchardnav.sim.env import OrchardRowEnv
+
+    profile, runs = closed_loop_runs
+    env = OrchardRowEnv(sim_config=profile.sim)
+    seeds = [9000 + i for i in range(CLOSED_LOOP_FLIGHTS)]
+
+    def distances(agent) -> np.ndarray:
+        out = []
+        for i, seed in enumerate(seeds):
+            opts = {
+                "preset": profile.preset,
+                "row": profile.rows[i % len(profile.rows)],
+                "season": "summer",
+                "row_length": profile.row_length,
+                "orchard_seed": profile.orchard_seed,
+            }
+            out.append(fly_alone(env, agent, seed, opts).distance)
+        return np.array(out)
+
+    out = {"zero": distances(ConstantController(0.0))}
+    out.update({name: distances(load_controller(run)) for name, run in runs.items()})
+    env.close()
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:no validation set")
+@pytest.mark.parametrize("name", ["ross2013", "dronet"])
+def test_trained_baseline_flies_farther_than_zero(closed_loop_distances, name) -> None:
+    d = closed_loop_distances
+    msg = ", ".join(f"{k} {v.round(1)}" for k, v in d.items())
+    assert d[name].mean() > d["zero"].mean(), msg
