@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from orchardnav.keys import STATE_DIM, STATE_FLIP_SIGN
+from orchardnav.keys import STATE_DIM, STATE_FLIP_SIGN, STATE_NAMES
 from orchardnav.models import registry
 
 
@@ -26,8 +26,14 @@ class PolicyConfig:
     """Size of the drone state vector (``keys.STATE_NAMES``)."""
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths (paper: two of 256)."""
+    state_inputs: tuple[str, ...] = STATE_NAMES
+    """State entries the policy sees (``keys.STATE_NAMES``; the paper: all). The others are
+    zeroed after normalisation, so the weights keep their shape."""
 
     def __post_init__(self) -> None:
+        unknown = set(self.state_inputs) - set(STATE_NAMES)
+        if unknown:
+            raise ValueError(f"state_inputs {sorted(unknown)} unknown; expected some of {STATE_NAMES}")
         if self.latent_dim < 1:
             raise ValueError(f"latent_dim must be >= 1, got {self.latent_dim}")
         if self.state_dim < 0:
@@ -81,10 +87,13 @@ class LatentPolicy(nn.Module):
             width = h
         layers += [nn.Linear(width, 1), nn.Tanh()]
         self.mlp = nn.Sequential(*layers)
+        keep = [name in self.cfg.state_inputs for name in STATE_NAMES][: self.cfg.state_dim]
+        self.register_buffer("state_mask", torch.tensor(keep, dtype=torch.float32), persistent=False)
 
     def forward(self, z: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """z: (B, latent_dim), state: (B, state_dim) raw → (B,) command in [-1, 1]."""
-        x = torch.cat([z, self.normalizer(state.to(z.dtype))], dim=-1)  # (B, L + 6)
+        s = self.normalizer(state.to(z.dtype)) * self.state_mask.to(z.dtype)  # (B, 6)
+        x = torch.cat([z, s], dim=-1)  # (B, L + 6)
         return self.mlp(x).squeeze(-1)
 
 

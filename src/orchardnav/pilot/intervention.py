@@ -21,15 +21,17 @@ from orchardnav.sim.geometry import RowState
 class InterventionConfig:
     """Thresholds and timing of the watching pilot."""
 
-    ttc_takeover: float = 1.6
-    """Take over when the time to reach an obstacle ahead drops below this, s."""
-    side_takeover: float = 0.25
+    ttc_takeover: float = 2.5
+    """Take over when the time to reach an obstacle ahead drops below this, s. Yaw-only
+    steering at 0.6 m/s turns on a radius of ≈ 0.8 m, so a pilot who waits until 1.6 s often
+    cannot save the drone any more; the paper's pilot always did."""
+    side_takeover: float = 0.5
     """…or when the free space to either side of the hull drops below this, m."""
     heading_takeover: float = math.radians(35.0)
     """…or when the heading leaves the row direction by more than this, rad."""
-    ttc_safe: float = 3.0
+    ttc_safe: float = 4.0
     """Safe again once the time to an obstacle ahead exceeds this, s."""
-    side_safe: float = 0.5
+    side_safe: float = 0.8
     """…and the free space to both sides exceeds this, m."""
     heading_safe: float = math.radians(12.0)
     """…and the heading is within this of the row direction, rad."""

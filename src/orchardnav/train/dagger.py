@@ -44,10 +44,9 @@ import numpy as np
 from orchardnav.config import load_yaml, save_yaml, to_dict
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.rollout import FlightResult, FlightSpec, RolloutConfig, run_flights
+from orchardnav.keys import STATE_NAMES
 from orchardnav.models.policy import PolicyConfig
 from orchardnav.models.vae import VAEConfig
-from orchardnav.pilot.expert import ExpertConfig
-from orchardnav.pilot.intervention import InterventionConfig
 from orchardnav.pilot.shared_control import PilotConfig
 from orchardnav.sim.flight import SimConfig
 from orchardnav.train.policy import PolicyTrainConfig
@@ -133,43 +132,45 @@ class DaggerProfile:
             )
 
 
-# The pilot of the loop. The default take-over thresholds (1.6 s to an obstacle ahead, 0.25 m
-# to the side) are those of a pilot who lets the agent fly close; with yaw-only steering at
-# 0.6 m/s (turn radius ≈ 0.8 m) a drone drifting into a canopy is often past saving by then, and
-# a flight that ends in a tree stops the roll-out and hands the loop no recovery to learn. The
-# paper's pilot always saved the drone, so the loop's pilot steps in earlier. The expert's
-# default heading gain (2.2 /s) weaves: at 0.6 m/s it swings between full left and full right
-# every ≈4 s (command std ≈ 0.6 over a row) while holding the lane no better than a gain of
-# 1.2 /s (std ≈ 0.3, same largest offset, every row completed); a weaving teacher is hard to
-# imitate from single frames, so the loop's pilot steers with 1.2 /s.
-LOOP_PILOT = PilotConfig(
-    expert=ExpertConfig(heading_gain=1.2),
-    intervention=InterventionConfig(ttc_takeover=2.5, side_takeover=0.5, ttc_safe=4.0, side_safe=0.8),
-)
+# The policy sees the state without its yaw rate. In simulation the pilot's sticks are smooth,
+# so the yaw rate is the last command, lagged: on the pilot's ticks it alone explains R² ≈ 0.97
+# of the command (ridge regression, quick profile). A policy given it learns to keep turning the
+# way it turns (the "copycat" failure of imitation from observation histories) and flies worse
+# than a constant command; without it, the steering must come from the camera.
+POLICY_STATE = tuple(name for name in STATE_NAMES if name != "yaw_rate")
 
 
 def paper_profile() -> DaggerProfile:
     """The paper's scale: 30 pilot flights of the six 73 m rows (≈110k frames for the VAE),
     six of them the initial demonstrations (≈23k ticks), three iterations. For a GPU."""
-    return DaggerProfile(name="paper", pilot=LOOP_PILOT)
+    return DaggerProfile(
+        name="paper",
+        pilot=PilotConfig(),
+        policy=PolicyTrainConfig(model=PolicyConfig(state_inputs=POLICY_STATE)),
+    )
 
 
 def quick_profile() -> DaggerProfile:
     """Scaled down for a 2-core CPU (≤ 20 min end to end): 20 m rows, a 64×64 camera and a
-    small VAE, few epochs. Same loop, same metrics."""
-    trainer = TrainerConfig(epochs=5, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
+    small VAE on 32×32 frames, few epochs; the policy reads the latent mean, since the posterior
+    of a VAE this briefly trained is nearly the prior and a sampled z is mostly noise."""
+    trainer = TrainerConfig(epochs=12, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
     return DaggerProfile(
         name="quick",
         row_length=20.0,
         demo_flights_per_row=1,
         vae_flights_per_row=0,
         sim=SimConfig(image_width=64, image_height=64),
-        pilot=LOOP_PILOT,
-        vae=VAETrainConfig(model=VAEConfig(image_size=64, latent_dim=64, channels=(8, 16, 32, 64, 128)),
-                           trainer=trainer, recon_grid=8),
+        pilot=PilotConfig(),
+        vae=VAETrainConfig(
+            model=VAEConfig(image_size=32, latent_dim=64, channels=(16, 32, 64, 128, 128)),
+            trainer=trainer,
+            recon_grid=8,
+        ),
         policy=PolicyTrainConfig(
-            model=PolicyConfig(hidden=(256, 256)),
-            trainer=dataclasses.replace(trainer, epochs=20, batch_size=128, patience=5),
+            model=PolicyConfig(hidden=(256, 256), state_inputs=POLICY_STATE),
+            trainer=dataclasses.replace(trainer, epochs=30, batch_size=128, patience=5),
+            sample_latent=False,
         ),
     )
 
@@ -188,7 +189,7 @@ def tiny_profile() -> DaggerProfile:
         vae_flights_per_row=0,
         eval_flights_per_row=0,
         sim=SimConfig(image_width=32, image_height=32, max_time_s=12.0),
-        pilot=LOOP_PILOT,
+        pilot=PilotConfig(),
         vae=VAETrainConfig(model=VAEConfig(image_size=32, latent_dim=8, channels=(4, 8, 8, 8, 8)),
                            trainer=trainer, recon_grid=0),
         policy=PolicyTrainConfig(model=PolicyConfig(hidden=(16, 16)), trainer=trainer),
