@@ -27,7 +27,7 @@ def _register() -> None:
     app.add_typer(data.app, name="data")
     app.add_typer(train.app, name="train")
     app.add_typer(bench.app, name="bench")
-    app.command("demo")(sim.demo)
+    app.command("demo")(dagger.demo)
     app.command("dagger")(dagger.dagger)
     app.add_typer(eval_cli.app, name="eval")
 

@@ -1,8 +1,7 @@
-"""`orchardnav sim …`: fly the simulated quadrotor; and the built-in `orchardnav demo`."""
+"""`orchardnav sim …`: fly the simulated quadrotor."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import typer
@@ -40,20 +39,3 @@ def expert(
             f"  strip: {flight['strip']}  map: {flight['map']}"
         )
     print(f"summary: {out / 'summary.json'}")
-
-
-def demo(
-    workdir: Path = typer.Option(Path("outputs/demo"), help="Folder for the demo's results."),
-) -> None:
-    """The main job on built-in defaults: the simulated pilot flies one row of each preset."""
-    expert(
-        out=workdir,
-        presets="mixed,walnut,almond",
-        row=3,
-        season=None,
-        time_of_day="noon",
-        weather="sunny",
-        seed=0,
-        frames=8,
-    )
-    print(json.dumps({"results": str(workdir)}))

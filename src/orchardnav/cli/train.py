@@ -104,9 +104,8 @@ def build_config(
     cls: type, config_file: Path | None, values: dict[str, Any], base: Any = None
 ) -> Any:
     """``base`` (or ``config_file``, or the defaults), then every flag that was given."""
-    if base is not None:
-        cfg = base
-    else:
+    cfg = base
+    if cfg is None:
         cfg = load_yaml(cls, config_file) if config_file is not None else cls()
     for flag in flags_of(cls):
         value = values.get(flag.param)

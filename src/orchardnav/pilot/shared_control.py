@@ -153,7 +153,6 @@ def fly(
     seed: int,
     options: dict[str, Any] | None = None,
     on_tick: TickSink | None = None,
-    stop_on_collision: bool = True,
 ) -> FlightLog:
     """Fly one row under shared control.
 
