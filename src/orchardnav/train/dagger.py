@@ -153,7 +153,10 @@ def paper_profile() -> DaggerProfile:
 def quick_profile() -> DaggerProfile:
     """Scaled down for a 2-core CPU (≤ 20 min end to end): 20 m rows, a 64×64 camera and a
     small VAE on 32×32 frames, few epochs; the policy reads the latent mean, since the posterior
-    of a VAE this briefly trained is nearly the prior and a sampled z is mostly noise."""
+    of a VAE this briefly trained is nearly the prior and a sampled z is mostly noise. β is the
+    paper's 3 scaled by the pixel count (32² / 128²): the reconstruction term is summed over
+    pixels, so at 32 px the paper's β would weigh the KL term 16× more and the latent collapses
+    (measured: latent-mean spread 0.19 at β = 3, 0.38 at β = 0.1875)."""
     trainer = TrainerConfig(epochs=12, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
     return DaggerProfile(
         name="quick",
@@ -164,6 +167,7 @@ def quick_profile() -> DaggerProfile:
         pilot=PilotConfig(),
         vae=VAETrainConfig(
             model=VAEConfig(image_size=32, latent_dim=64, channels=(16, 32, 64, 128, 128)),
+            beta=3.0 * (32 / 128) ** 2,
             trainer=trainer,
             recon_grid=8,
         ),
