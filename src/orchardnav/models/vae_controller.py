@@ -72,7 +72,9 @@ class VAEController(nn.Module):
         """uint8 (H, W, 3) frame, any size → (1, 3, S, S) in [-1, 1] on the weights' device."""
         if image.ndim != 3 or image.shape[2] != 3:
             raise ValueError(f"expected an (H, W, 3) image, got shape {image.shape}")
-        x = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)[None]  # (1, 3, H, W)
+        if not (image.flags.writeable and image.flags.c_contiguous):
+            image = np.array(image)  # torch wants a writable array (dataset frames are not)
+        x = torch.from_numpy(image).permute(2, 0, 1)[None]  # (1, 3, H, W)
         size = self.cfg.vae.image_size
         if x.shape[-2:] != (size, size):
             # uint8 bilinear + antialias on the CPU: the very resize the training frames had
