@@ -44,15 +44,13 @@ def intervention_boxplot(metrics_paths: Sequence[str | Path], path: str | Path) 
     if not docs:
         return None
     rates = [100.0 * np.asarray(d["rollouts"]["intervention_rates"]) for d in docs]
-    names = [str(d["iteration"]) for d in docs]
+    names = [f"{d['iteration']}\n{100 * d['rollouts']['intervention_rate']:.1f} %" for d in docs]
     fig, ax = plt.subplots(figsize=(1.2 * len(docs) + 2.5, 3.5))
     ax.boxplot(rates, showmeans=True)
     ax.set_xticks(range(1, len(names) + 1), names)
-    for i, (r, d) in enumerate(zip(rates, docs, strict=True), start=1):
+    for i, r in enumerate(rates, start=1):
         ax.scatter(np.full(len(r), i), r, s=10, color="k", alpha=0.5, zorder=3)
-        ax.annotate(f"{100 * d['rollouts']['intervention_rate']:.1f} %", (i, 0), textcoords="offset points",
-                    xytext=(0, -28), ha="center", fontsize=8)
-    ax.set_xlabel("iteration (pooled rate below)")
+    ax.set_xlabel("iteration (pooled rate under each)")
     ax.set_ylabel("intervention rate per flight (%)")
     ax.set_ylim(bottom=0)
     path = Path(path)
