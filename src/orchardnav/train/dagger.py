@@ -152,12 +152,14 @@ def paper_profile() -> DaggerProfile:
 
 def quick_profile() -> DaggerProfile:
     """Scaled down for a 2-core CPU (≤ 20 min end to end): 20 m rows, a 64×64 camera and a
-    small VAE on 32×32 frames, few epochs; the policy reads the latent mean, since the posterior
-    of a VAE this briefly trained is nearly the prior and a sampled z is mostly noise. β is the
-    paper's 3 scaled by the pixel count (32² / 128²): the reconstruction term is summed over
-    pixels, so at 32 px the paper's β would weigh the KL term 16× more and the latent collapses
-    (measured: latent-mean spread 0.19 at β = 3, 0.38 at β = 0.1875)."""
-    trainer = TrainerConfig(epochs=12, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
+    small VAE (latent 128) trained for 30 epochs; the policy reads the latent mean, since the
+    posterior of a briefly trained VAE is close to the prior and a sampled z is mostly noise.
+    β is the paper's 3 scaled by the pixel count (64² / 128²): the reconstruction term is summed
+    over pixels, so on smaller frames the paper's β weighs the KL term more and the latent
+    collapses (measured at 32 px: latent-mean spread 0.19 at β = 3, 0.38 at β = 0.1875). Flown
+    alone on the six rows, this VAE's policy went 10.6 m on average against 6.0 m for a 32 px,
+    latent-64, 12-epoch VAE (a constant command: 12.3 m)."""
+    trainer = TrainerConfig(epochs=30, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
     return DaggerProfile(
         name="quick",
         row_length=20.0,
@@ -166,13 +168,13 @@ def quick_profile() -> DaggerProfile:
         sim=SimConfig(image_width=64, image_height=64),
         pilot=PilotConfig(),
         vae=VAETrainConfig(
-            model=VAEConfig(image_size=32, latent_dim=64, channels=(16, 32, 64, 128, 128)),
-            beta=3.0 * (32 / 128) ** 2,
+            model=VAEConfig(image_size=64, latent_dim=128, channels=(16, 32, 64, 128, 128)),
+            beta=3.0 * (64 / 128) ** 2,
             trainer=trainer,
             recon_grid=8,
         ),
         policy=PolicyTrainConfig(
-            model=PolicyConfig(hidden=(256, 256), state_inputs=POLICY_STATE),
+            model=PolicyConfig(hidden=(256, 256), latent_dim=128, state_inputs=POLICY_STATE),
             trainer=dataclasses.replace(trainer, epochs=30, batch_size=128, patience=5),
             sample_latent=False,
         ),
