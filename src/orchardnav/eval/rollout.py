@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import shutil
 from collections.abc import Sequence
@@ -24,7 +23,6 @@ from typing import Any
 import numpy as np
 
 from orchardnav.config import from_dict, to_dict
-from orchardnav.keys import AGENT
 from orchardnav.pilot.shared_control import FlightLog, PilotConfig, SimulatedPilot, fly
 from orchardnav.sim.flight import SimConfig
 
@@ -149,27 +147,7 @@ def _controller(run_dir: str):
 
 def fly_alone(env, agent, seed: int, options: dict[str, Any], on_tick=None) -> FlightLog:
     """The agent flies the row with nobody watching, until a collision, the end or the time limit."""
-    obs, info = env.reset(seed=seed, options=options)
-    agent.reset()
-    xy, commands = [], []
-    x_start = float(info["progress"])
-    while True:
-        cmd = float(np.clip(agent.select_action(obs), -1.0, 1.0))
-        if not math.isfinite(cmd):
-            raise ValueError(f"controller returned a non-finite command {cmd}")
-        if on_tick is not None:
-            on_tick({"timestamp": float(info["time"]), "image": obs["image"], "state": obs["state"],
-                     "command": cmd, "controlled_by": AGENT, "pilot_command": math.nan})
-        xy.append((float(env.sim.data.qpos[0]), float(env.sim.data.qpos[1])))
-        commands.append(cmd)
-        obs, _, terminated, truncated, info = env.step(np.array([cmd], dtype=np.float32))
-        if terminated or truncated:
-            break
-    n = len(xy)
-    fails = [float(info["progress"]) - x_start] if info.get("outcome") == "collision" else []
-    return FlightLog(np.array(xy).reshape(n, 2), np.zeros(n, dtype=bool), np.array(commands),
-                     info.get("outcome", "timeout"), float(info["progress"]) - x_start,
-                     float(info["time"]), 0, int(info["row"]), fails)
+    return fly(env, agent, None, seed, options, on_tick)
 
 
 def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResult:

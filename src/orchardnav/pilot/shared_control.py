@@ -149,33 +149,36 @@ def fly_expert(sim: OrchardSim, pilot: SimulatedPilot, lane: int, rng: np.random
 def fly(
     env: OrchardRowEnv,
     agent: Controller | None,
-    pilot: SimulatedPilot,
+    pilot: SimulatedPilot | None,
     seed: int,
     options: dict[str, Any] | None = None,
     on_tick: TickSink | None = None,
 ) -> FlightLog:
-    """Fly one row under shared control.
+    """Fly one row: under shared control, by the pilot alone, or by the agent alone.
 
     Args:
         env: the environment (unwrapped).
         agent: the learned controller; None: the pilot flies the whole row (demonstration).
-        pilot: the simulated pilot.
+        pilot: the simulated pilot; None: the agent flies with nobody watching (no pilot
+            command is known, ``pilot_command`` is NaN).
         seed: seeds the env's reset.
         options: env reset options (preset, row, season, …).
         on_tick: called with every tick before it is flown (e.g. a dataset recorder).
     """
+    if agent is None and pilot is None:
+        raise ValueError("fly() needs an agent, a pilot, or both")
     obs, info = env.reset(seed=seed, options=options)
-    pilot.reset()
+    if pilot is not None:
+        pilot.reset()
     if agent is not None:
         agent.reset()
     speed = env.sim.cfg.speed  # type: ignore[union-attr]
     xy, flown, commands, fail = [], [], [], []
     interventions, pilot_flying = 0, agent is None
     x_start = float(info["progress"])
-    outcome = "timeout"
     while True:
-        pilot_cmd = pilot.command(env.sim)  # type: ignore[arg-type]
-        if agent is not None:
+        pilot_cmd = pilot.command(env.sim) if pilot is not None else math.nan  # type: ignore[arg-type]
+        if agent is not None and pilot is not None:
             was = pilot_flying
             pilot_flying = pilot.wants_control(info, speed)
             if pilot_flying and not was:
@@ -200,10 +203,12 @@ def fly(
         commands.append(cmd)
         obs, _, terminated, truncated, info = env.step(np.array([cmd], dtype=np.float32))
         if terminated or truncated:
-            outcome = info.get("outcome", "timeout")
             break
+    outcome = info.get("outcome", "timeout")
+    if outcome == "collision" and not pilot_flying:
+        fail.append(float(info["progress"]) - x_start)  # a collision while the agent flew
     return FlightLog(
-        np.array(xy),
+        np.array(xy).reshape(-1, 2),
         np.array(flown, dtype=bool),
         np.array(commands),
         outcome,
