@@ -21,7 +21,8 @@ from orchardnav.models.ross2013 import (
     fit_ridge,
 )
 
-CFG = F.Ross2013FeatureConfig()
+CFG = F.Ross2013FeatureConfig(flow=True)
+"""With the optical flow (off by default), so that its tests see it."""
 
 
 def _vertical_edge(col: int = 80) -> np.ndarray:
@@ -128,6 +129,19 @@ def test_frame_features_size_and_bad_frames() -> None:
         F.frame_features(img.astype(np.float32), None, CFG)
 
 
+def test_default_features_leave_out_the_flow() -> None:
+    cfg = F.Ross2013FeatureConfig()
+    assert not cfg.flow and cfg.groups == (F.RADON, F.TENSOR, F.LAWS)
+    assert cfg.dim == 16 * 53 and CFG.dim == 16 * 58
+    tex = (_texture(1) * 255).astype(np.uint8)
+    prev = np.repeat(tex[..., None], 3, axis=2)
+    curr = np.roll(prev, 2, axis=1)
+    feats = F.frame_features(curr, prev, cfg)
+    np.testing.assert_array_equal(feats, F.frame_features(curr, None, cfg))  # no flow: no use
+    with_flow = F.frame_features(curr, prev, CFG).reshape(16, -1)[:, : -len(F.FLOW_STATS)]
+    np.testing.assert_allclose(feats, with_flow.ravel())  # the same blocks, flow left out
+
+
 def test_feature_config_is_validated() -> None:
     with pytest.raises(ValueError, match="divide"):
         F.Ross2013FeatureConfig(grid=(3, 4))
@@ -177,7 +191,7 @@ def test_fit_ridge_recovers_a_linear_map_and_picks_alpha_by_cv() -> None:
 
 
 def _fitted_model(seed: int = 5) -> Ross2013Model:
-    cfg = Ross2013Config(F.Ross2013FeatureConfig(grid=(2, 2)))
+    cfg = Ross2013Config(F.Ross2013FeatureConfig(grid=(2, 2), flow=True))
     rng = np.random.default_rng(seed)
     x = rng.normal(size=(40, cfg.features.dim))
     y = np.tanh(x[:, 0])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -43,6 +44,7 @@ needs_weights = pytest.mark.skipif(
     reason=f"DroNet Keras weights not found at {WEIGHTS} (set ${WEIGHTS_ENV})",
 )
 ROSS_FEATURES = Ross2013FeatureConfig(image_size=64, grid=(2, 2), flow_levels=1)
+ROSS_FLOW_FEATURES = dataclasses.replace(ROSS_FEATURES, flow=True)
 
 
 def _obs(pos: float, seed: int = 0) -> dict:
@@ -67,12 +69,12 @@ def _ross_cfg(**kw) -> Ross2013TrainConfig:
 def test_ross2013_flow_uses_the_previous_tick_whoever_flew_it(tiny_dataset) -> None:
     ds = FlightDataset(tiny_dataset)
     demos = Demonstrations(ds, [0], size=64, progress=False)  # pilot ticks: 3 of every 4
-    feats, groups = demonstration_features(demos, Ross2013Config(ROSS_FEATURES))
-    assert feats.shape == (12, ROSS_FEATURES.dim) and set(groups) == {0}
+    feats, groups = demonstration_features(demos, Ross2013Config(ROSS_FLOW_FEATURES))
+    assert feats.shape == (12, ROSS_FLOW_FEATURES.dim) and set(groups) == {0}
     i = next(k for k in range(len(demos)) if demos.index(k)[1] == 4)  # tick 3 was the agent's
     frames = demos.cache.frames(0)
     now, prev = (np.asarray(frames[t]).transpose(1, 2, 0) for t in (4, 3))
-    np.testing.assert_allclose(feats[i], frame_features(now, prev, ROSS_FEATURES))
+    np.testing.assert_allclose(feats[i], frame_features(now, prev, ROSS_FLOW_FEATURES))
     first = feats[[k for k in range(len(demos)) if demos.index(k)[1] == 0][0]]
     assert np.all(first.reshape(4, -1)[:, -5:] == 0.0)  # first tick: no flow
 
@@ -229,7 +231,6 @@ def closed_loop_runs(tmp_path_factory):
     """The quick profile's pilot demonstrations (6 rows × 20 m), and both baselines fitted on
     them: ross2013 as configured by default, dronet at the quick profile's 64 px camera with
     its trainer (a 128 px ResNet-8 trains too slowly on a 2-core CPU for a test)."""
-    import dataclasses
 
     from orchardnav.data.reader import FlightDataset
     from orchardnav.train.dagger import DATASET_DIR, aggregate, quick_profile, roll_out
@@ -281,21 +282,7 @@ def closed_loop_distances(closed_loop_runs):
 
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:no validation set")
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(
-            "ross2013",
-            marks=pytest.mark.xfail(
-                reason="known failure: ross2013 fits the pilot's commands (held-out error 0.03) but "
-                "flies worse than a constant command, likely copying its own turn from the flow "
-                "features (docs/baselines.md)",
-                strict=False,
-            ),
-        ),
-        "dronet",
-    ],
-)
+@pytest.mark.parametrize("name", ["ross2013", "dronet"])
 def test_trained_baseline_flies_farther_than_zero(closed_loop_distances, name) -> None:
     d = closed_loop_distances
     msg = ", ".join(f"{k} {v.round(1)}" for k, v in d.items())

@@ -11,15 +11,17 @@ structure-tensor orientation  histogram of the dominant gradient orientation,  1
                               weighted by the tensor's anisotropy
 Laws' texture masks           mean (absolute) response of 6 masks on Y and     8
                               the L5L5 mask on Cr and Cb
-optical flow                  max magnitude, mean x, mean y, std x, std y      5
+optical flow (``flow=True``)  max magnitude, mean x, mean y, std x, std y      5
 ============================  ===============================================  ==========
 
 With the default 4 × 4 grid of 32 × 32 windows on the 128 × 128 frame that is
-16 × 58 = 928 features. Image coordinates throughout: x to the right (columns), y down
-(rows), pixels. Angles are in radians inside; the Radon angle θ is the direction of the
-projection axis ``s = x cos θ + y sin θ``, so a vertical line (x = const) peaks at θ = 0 and a
-horizontal one at θ = π/2. The structure-tensor orientation is the dominant *gradient*
-direction in (-π/2, π/2]: a vertical edge (a horizontal gradient) has orientation 0.
+16 × 53 = 848 features, or 16 × 58 = 928 with the optical flow, which is off by default
+(`Ross2013FeatureConfig.flow` says why: it measures the drone's own turn). Image coordinates
+throughout: x to the right (columns), y down (rows), pixels. Angles are in radians inside;
+the Radon angle θ is the direction of the projection axis ``s = x cos θ + y sin θ``, so a
+vertical line (x = const) peaks at θ = 0 and a horizontal one at θ = π/2. The
+structure-tensor orientation is the dominant *gradient* direction in (-π/2, π/2]: a vertical
+edge (a horizontal gradient) has orientation 0.
 
 Everything is vectorised over the windows so one frame takes a few milliseconds on one core
 (the controller runs it every tick of the 30 Hz loop).
@@ -69,7 +71,23 @@ FLOW_STATS: tuple[str, ...] = ("max_mag", "mean_x", "mean_y", "std_x", "std_y")
 
 @dataclass(frozen=True)
 class Ross2013FeatureConfig:
-    """How the Ross et al. (2013) features are computed."""
+    """How the Ross et al. (2013) features are computed.
+
+    The optical flow is off by default because it lets the regression copy its own turn instead
+    of reading the row. Between two frames the drone's yaw ω shifts the whole image sideways by
+    about f·ω·dt (≈ 3 px per rad/s on the 128 px frame: 70° field of view, 30 Hz), so on the
+    pilot's demonstrations the flow measures the current yaw rate (the frame's mean x flow
+    correlates 0.96 with it), and the yaw rate is the last command, lagged by the rate loop and
+    smoothed by the pilot's sticks. On the quick profile's demonstrations the flow statistics
+    alone predict the command with a cross-validated R² of 0.96 (the other features alone: ≈ 0),
+    and flown alone the regression on all the features went less far than a constant zero
+    command (9.5 m against 12.3 m; without the flow: 14.7 m, `docs/baselines.md`). Taking the
+    drone's rotation out of the flow (the frame's mean flow, a least-squares fit of the rigid
+    rotation field, or the field predicted from the measured yaw rate as the Lucas–Kanade
+    starting point) still left the yaw rate predictable from the residual statistics with an R²
+    of about 0.9: the flow of textureless and edge-only regions depends on the rotation in ways
+    a rigid-rotation model does not undo.
+    """
 
     image_size: int = 128
     """Side of the square RGB frame the features read, px (the dataset's training size)."""
@@ -83,6 +101,9 @@ class Ross2013FeatureConfig:
     """Bins of the structure-tensor orientation histogram over (-π/2, π/2]."""
     tensor_sigma: float = 1.5
     """Gaussian integration scale of the structure tensor, px."""
+    flow: bool = False
+    """Append the optical-flow statistics (previous → this frame) to each window's block; off
+    by default: they measure the drone's own turn (see the class docstring)."""
     flow_downsample: int = 2
     """Optical flow is computed on the frame shrunk by this factor (speed); 1 = full size."""
     flow_levels: int = 2
@@ -145,14 +166,20 @@ class Ross2013FeatureConfig:
         """(height, width) of one window, px."""
         return self.image_size // self.grid[0], self.image_size // self.grid[1]
 
+    @property
+    def groups(self) -> tuple[str, ...]:
+        """The feature groups computed, in ``GROUPS`` order (``flow`` only with ``flow=True``)."""
+        return GROUPS if self.flow else tuple(g for g in GROUPS if g != FLOW)
+
     def group_sizes(self) -> dict[str, int]:
-        """Features per window of each group, in ``GROUPS`` order."""
-        return {
+        """Features per window of each computed group (`groups`), in ``GROUPS`` order."""
+        sizes = {
             RADON: self.radon_angles * self.radon_peaks,
             TENSOR: self.orientation_bins,
             LAWS: len(LAWS_MASKS),
             FLOW: len(FLOW_STATS),
         }
+        return {g: sizes[g] for g in self.groups}
 
     @property
     def per_window(self) -> int:
@@ -457,12 +484,12 @@ def frame_features(
     Args:
         image: uint8 (S, S, 3) RGB frame, S = ``cfg.image_size``.
         previous: the frame one tick earlier in the same flight, same format, or None for the
-            first frame (its flow statistics are then zero).
+            first frame (its flow statistics are then zero); unused unless ``cfg.flow``.
         cfg: feature settings (defaults when None).
 
     Returns:
         float32 (cfg.dim,): per window (row-major over the grid), the blocks
-        radon (angles × peaks, strongest first) | tensor (bins) | laws (masks) | flow (5).
+        radon (angles × peaks, strongest first) | tensor (bins) | laws (masks) [| flow (5)].
     """
     cfg = cfg or Ross2013FeatureConfig()
     check_frame(image, cfg.image_size)
@@ -470,24 +497,26 @@ def frame_features(
     gray = ycrcb[0]
     gx, gy = gradients(gray)
     edge = np.sqrt(gx * gx + gy * gy)
-    radon = radon_features(edge, cfg.grid, cfg.radon_angles, cfg.radon_peaks)
-    tensor = orientation_histogram(gx, gy, cfg.grid, cfg.orientation_bins, cfg.tensor_sigma)
-    laws = laws_features(ycrcb, cfg.grid)
-    flow = None
-    if previous is not None:
-        check_frame(previous, cfg.image_size)
-        f = cfg.flow_downsample
-        flow = optical_flow(
-            _downsample(to_gray(previous), f),
-            _downsample(gray, f),
-            cfg.flow_levels,
-            cfg.flow_iterations,
-            cfg.flow_sigma,
-        ) * np.float32(f)  # px/frame of the full-size frame
-    flows = flow_features(flow, cfg.grid)
     n = cfg.n_windows
-    block = np.concatenate([radon.reshape(n, -1), tensor, laws, flows], axis=1)
-    return block.reshape(-1).astype(np.float32)
+    blocks = [
+        radon_features(edge, cfg.grid, cfg.radon_angles, cfg.radon_peaks).reshape(n, -1),
+        orientation_histogram(gx, gy, cfg.grid, cfg.orientation_bins, cfg.tensor_sigma),
+        laws_features(ycrcb, cfg.grid),
+    ]
+    if cfg.flow:
+        flow = None
+        if previous is not None:
+            check_frame(previous, cfg.image_size)
+            f = cfg.flow_downsample
+            flow = optical_flow(
+                _downsample(to_gray(previous), f),
+                _downsample(gray, f),
+                cfg.flow_levels,
+                cfg.flow_iterations,
+                cfg.flow_sigma,
+            ) * np.float32(f)  # px/frame of the full-size frame
+        blocks.append(flow_features(flow, cfg.grid))
+    return np.concatenate(blocks, axis=1).reshape(-1).astype(np.float32)
 
 
 def sequence_features(
@@ -498,8 +527,8 @@ def sequence_features(
 ) -> np.ndarray:
     """Features of frames ordered by tick within each episode.
 
-    The flow of a frame is taken against the frame before it when that one belongs to the
-    same episode, and is zero for an episode's first frame.
+    With ``cfg.flow``, the flow of a frame is taken against the frame before it when that one
+    belongs to the same episode, and is zero for an episode's first frame.
 
     Args:
         images: uint8 (N, S, S, 3) RGB frames, consecutive ticks of each episode in order.

@@ -1,7 +1,9 @@
 """baseline1: Ross et al. (2013) visual features + ridge regression to the yaw-rate command.
 
 Each frame becomes the feature vector of `orchardnav.models.features` (Radon, structure-tensor
-orientations, Laws' masks, optical flow over a grid of windows); the features are standardised
+orientations, Laws' masks over a grid of windows; the optical-flow statistics only with
+``features.flow``, off by default because they read the drone's own yaw rate, i.e. its last
+command, see `Ross2013FeatureConfig.flow`); the features are standardised
 and a ridge regression maps them to the command, the regularisation chosen by cross-validation
 over whole episodes (`fit_ridge`). The fitted regression is a small `nn.Module` of buffers
 (`Ross2013Model`), so it is saved and loaded as a safetensors checkpoint like every other model.
@@ -187,8 +189,9 @@ def prepare_frame(image: np.ndarray, size: int) -> np.ndarray:
 class Ross2013Controller:
     """baseline1 behind the `Controller` protocol.
 
-    It keeps the previous frame for the optical-flow features; `reset` forgets it, so the
-    first frame of a flight has zero flow, as the first tick of an episode has in training.
+    It keeps the previous frame for the optical-flow features (used with ``features.flow``);
+    `reset` forgets it, so the first frame of a flight has zero flow, as the first tick of an
+    episode has in training.
     """
 
     def __init__(self, model: Ross2013Model) -> None:

@@ -4,12 +4,12 @@
 ``orchardnav.models.registry.load_controller(out)`` flies, whatever the baseline:
 
 * ``ross2013`` (baseline1): every demonstration frame becomes the Ross et al. (2013) feature
-  vector, its optical flow taken against the previous tick of the same episode (whoever flew
-  it; zero for an episode's first tick); with ``mirror`` each frame also counts mirrored
-  (flow against the mirrored previous frame, command negated), as the flip augmentation does
-  for the networks. Ridge regression on the standardised features, α chosen by
-  cross-validation over the training episodes (`fit_ridge`); the held-out episodes give the
-  validation error in ``metrics.json``.
+  vector (with ``features.flow`` — off by default: it reads the drone's own turn — its optical
+  flow taken against the previous tick of the same episode, whoever flew it; zero for an
+  episode's first tick); with ``mirror`` each frame also counts mirrored (the previous frame
+  mirrored too, command negated), as the flip augmentation does for the networks. Ridge
+  regression on the standardised features, α chosen by cross-validation over the training
+  episodes (`fit_ridge`); the held-out episodes give the validation error in ``metrics.json``.
 * ``dronet`` (baseline2): the ResNet-8 on 128×128 RGB, MSE to the pilot's command, through
   the same `Trainer` as the latent policy: same augmentation (colour jitter + mirroring
   flip), Adam, batch size, episode split and early stopping.
@@ -92,8 +92,9 @@ class Ross2013TrainConfig:
     """Seeds the episode split."""
     controlled_by: str = PILOT
     """Ticks to learn from: ``pilot`` (the paper), ``agent`` or ``all``."""
-    label: str = "command"
-    """Target column: ``command`` (what flew) or ``pilot_command``."""
+    label: str = "pilot_command"
+    """Target column: ``pilot_command`` (the pilot's own, also where a demonstration was
+    perturbed) or ``command`` (what flew)."""
     progress: bool = True
     """Show progress bars."""
 
@@ -123,8 +124,9 @@ class DroNetTrainConfig:
     """Network steering → command (identity for the retrained network)."""
     controlled_by: str = PILOT
     """Ticks to learn from: ``pilot`` (the paper), ``agent`` or ``all``."""
-    label: str = "command"
-    """Target column: ``command`` (what flew) or ``pilot_command``."""
+    label: str = "pilot_command"
+    """Target column: ``pilot_command`` (the pilot's own, also where a demonstration was
+    perturbed) or ``command`` (what flew)."""
 
     def __post_init__(self) -> None:
         if self.frame_size < 16:
@@ -204,7 +206,7 @@ def _demonstrations(ds, ids, controlled_by, label, size, max_iteration, cache_di
 def demonstration_features(
     demos: Any, cfg: Ross2013Config, mirror: bool = False, progress: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Ross et al. features of every demonstration, flow against the episode's previous tick.
+    """Ross et al. features of every demonstration (any flow against the episode's previous tick).
 
     Args:
         demos: a `Demonstrations` set (its frame cache holds every tick of each episode, so
