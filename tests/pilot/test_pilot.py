@@ -6,7 +6,7 @@ import pytest
 from orchardnav.models.controller import ConstantController
 from orchardnav.pilot.expert import ExpertConfig, expert_yaw_rate
 from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot, is_safe, is_unsafe
-from orchardnav.pilot.shared_control import SimulatedPilot, fly, fly_expert
+from orchardnav.pilot.shared_control import DemoNoiseConfig, PilotConfig, SimulatedPilot, fly, fly_expert
 from orchardnav.sim import OrchardSim, SimConfig
 from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.sim.geometry import RowState
@@ -106,3 +106,38 @@ def test_shared_control_pilot_rescues_a_straight_flyer():
     assert log.interventions >= 1 and 0 < log.pilot_ticks < log.ticks
     assert len(ticks) == log.ticks
     assert {t["controlled_by"] for t in ticks} == {"agent", "pilot"}
+
+
+def _demonstration(std: float, seed: int) -> tuple[np.ndarray, np.ndarray, object]:
+    env = OrchardRowEnv(sim_config=SimConfig(image_width=16, image_height=16))
+    ticks: list[dict] = []
+    cfg = PilotConfig(demo_noise=DemoNoiseConfig(std=std))
+    log = fly(env, None, SimulatedPilot(cfg, seed=seed), seed=seed,
+              options={"row": 2, "row_length": 20.0}, on_tick=ticks.append)
+    env.close()
+    flown = np.array([t["command"] for t in ticks])
+    meant = np.array([t["pilot_command"] for t in ticks])
+    return flown, meant, log
+
+
+def test_demonstrations_are_perturbed_and_the_pilot_corrects():
+    flown, meant, log = _demonstration(0.3, seed=3)
+    assert log.outcome == "complete"
+    noise = flown - meant
+    assert 0.1 < noise.std() < 0.5
+    # The pilot steers against the drift the perturbation causes.
+    assert np.corrcoef(meant, noise)[0, 1] < -0.1  # ≈ -0.2 to -0.4 over 20 m rows
+    again, _, _ = _demonstration(0.3, seed=3)
+    np.testing.assert_array_equal(flown, again)
+
+
+def test_demo_noise_off_flies_the_pilots_command():
+    flown, meant, _ = _demonstration(0.0, seed=3)
+    np.testing.assert_array_equal(flown, meant)
+
+
+def test_demo_noise_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="demo noise"):
+        DemoNoiseConfig(std=-0.1)
+    with pytest.raises(ValueError, match="demo noise"):
+        DemoNoiseConfig(tau_s=0.0)

@@ -24,6 +24,27 @@ from orchardnav.sim.flight import OrchardSim
 
 
 @dataclass(frozen=True)
+class DemoNoiseConfig:
+    """Perturbation of the pilot's demonstration flights (DART; Laskey et al., 2017).
+
+    A pilot who flies perfectly down the centre shows the learner nothing about coming back
+    from a drift: every frame looks alike and the command is ≈ 0. While the pilot flies a
+    whole demonstration row, an Ornstein–Uhlenbeck process is added to the command that flies
+    (``command``); the pilot's own command, which corrects the drift it causes, is recorded as
+    ``pilot_command`` and is the label to learn. Shared-control flights are not perturbed.
+    """
+
+    std: float = 0.3
+    """Stationary standard deviation, command units (0.3 ≈ 13.5 °/s); 0 turns it off."""
+    tau_s: float = 1.0
+    """Correlation time, s."""
+
+    def __post_init__(self) -> None:
+        if self.std < 0 or self.tau_s <= 0:
+            raise ValueError(f"demo noise needs std ≥ 0 and tau_s > 0, got {self}")
+
+
+@dataclass(frozen=True)
 class PilotConfig:
     """The simulated pilot: how it steers and when it steps in."""
 
@@ -31,6 +52,8 @@ class PilotConfig:
     """Steering."""
     intervention: InterventionConfig = field(default_factory=InterventionConfig)
     """Take-over and hand-back."""
+    demo_noise: DemoNoiseConfig = field(default_factory=DemoNoiseConfig)
+    """Perturbation of demonstration flights (the pilot alone)."""
 
 
 class SimulatedPilot:
@@ -38,19 +61,33 @@ class SimulatedPilot:
 
     Args:
         cfg: pilot settings.
-        seed: seeds the pilot's delays and stick noise.
+        seed: seeds the pilot's delays, stick noise and demonstration perturbation.
         ctrl_dt: control period, s.
     """
 
     def __init__(self, cfg: PilotConfig | None = None, seed: int = 0, ctrl_dt: float = 1.0 / 30.0) -> None:
         self.cfg = cfg or PilotConfig()
+        self.ctrl_dt = ctrl_dt
         self.expert = Expert(self.cfg.expert, ctrl_dt)
         self.watch = WatchingPilot(self.cfg.intervention, np.random.default_rng(seed), ctrl_dt)
+        self._noise_rng = np.random.default_rng([seed, 1])
+        self._noise = 0.0
 
     def reset(self) -> None:
         """A new flight."""
         self.expert.reset()
         self.watch.reset()
+        self._noise = 0.0
+
+    def demo_perturbation(self) -> float:
+        """This tick's perturbation of a demonstration flight, command units (see `DemoNoiseConfig`)."""
+        cfg = self.cfg.demo_noise
+        if cfg.std == 0:
+            return 0.0
+        a = self.ctrl_dt / cfg.tau_s
+        kick = cfg.std * math.sqrt(2.0 * a) * float(self._noise_rng.standard_normal())
+        self._noise += -a * self._noise + kick
+        return self._noise
 
     def command(self, sim: OrchardSim) -> float:
         """The pilot's command this tick, in [-1, 1] (expert plus stick noise)."""
@@ -158,7 +195,8 @@ def fly(
 
     Args:
         env: the environment (unwrapped).
-        agent: the learned controller; None: the pilot flies the whole row (demonstration).
+        agent: the learned controller; None: the pilot flies the whole row (a demonstration,
+            perturbed by ``pilot.cfg.demo_noise``; ``pilot_command`` records the pilot's own).
         pilot: the simulated pilot; None: the agent flies with nobody watching (no pilot
             command is known, ``pilot_command`` is NaN).
         seed: seeds the env's reset.
@@ -184,7 +222,12 @@ def fly(
             if pilot_flying and not was:
                 interventions += 1
                 fail.append(float(info["progress"]) - x_start)
-        cmd = pilot_cmd if pilot_flying else float(np.clip(agent.select_action(obs), -1.0, 1.0))  # type: ignore[union-attr]
+        if agent is None:  # a demonstration: the pilot's command, perturbed
+            cmd = max(-1.0, min(1.0, pilot_cmd + pilot.demo_perturbation()))  # type: ignore[union-attr]
+        elif pilot_flying:
+            cmd = pilot_cmd
+        else:
+            cmd = float(np.clip(agent.select_action(obs), -1.0, 1.0))
         if not math.isfinite(cmd):
             raise ValueError(f"controller returned a non-finite command {cmd}")
         if on_tick is not None:

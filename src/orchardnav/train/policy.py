@@ -65,8 +65,9 @@ class PolicyTrainConfig:
     """Encode every frame (and its mirror) once, then train the MLP on latents (fast path)."""
     controlled_by: str = PILOT
     """Ticks to learn from: ``pilot`` (the paper: only the pilot's), ``agent`` or ``all``."""
-    label: str = "command"
-    """Target column: ``command`` (what flew) or ``pilot_command``."""
+    label: str = "pilot_command"
+    """Target column: ``pilot_command`` (the pilot's own, also where a demonstration was
+    perturbed) or ``command`` (what flew)."""
     shuffle_commands: bool = False
     """Control experiment: permute the training commands across samples (breaks the link)."""
 
