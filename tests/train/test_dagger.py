@@ -13,6 +13,7 @@ from orchardnav.train.dagger import (
     PROFILE_FILE,
     DaggerProfile,
     aggregate,
+    condition_plan,
     flight_specs,
     get_profile,
     label,
@@ -136,3 +137,19 @@ def test_flights_of_an_iteration_are_deterministic():
     a, b = flight_specs(quick_profile(), 2, "r"), flight_specs(quick_profile(), 2, "r")
     assert a == b
     assert np.unique([s.key for s in a]).size == len(a)
+
+
+def test_every_iteration_flies_the_same_flights_as_the_last():
+    profile = quick_profile()
+    by_iteration = [flight_specs(profile, k, "r") for k in (1, 2, 3, "final")]
+    fields = [[(s.row, s.season, s.time_of_day, s.weather, s.seed) for s in specs] for specs in by_iteration]
+    assert all(f == fields[0] for f in fields)
+    # Conditions vary across the rows: every season, and no (season, time, weather) twice.
+    assert {s.season for s in by_iteration[0]} == set(profile.seasons)
+    assert len({(s.season, s.time_of_day, s.weather) for s in by_iteration[0]}) == len(profile.rows)
+
+
+def test_condition_plan_takes_the_seasons_in_turn():
+    plan = condition_plan(quick_profile(), 18, [0, 0])
+    assert [c[0] for c in plan[:3]] == ["summer", "autumn", "winter"]
+    assert len(set(plan)) == 18  # 3 seasons × 3 times × 2 weathers, none repeated

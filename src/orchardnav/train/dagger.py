@@ -229,12 +229,16 @@ def flight_specs(
 ) -> list[FlightSpec]:
     """The flights of one iteration: the pilot's (iteration 0) or the agent's under watch.
 
-    Conditions (season, time of day, weather) are drawn per flight from the profile's lists,
-    seeded by (profile seed, iteration, flight), as the paper varied them across flights.
+    Conditions (season, time of day, weather) vary across flights as in the paper, by
+    `condition_plan`: seasons in turn, the other two shuffled. The agent's flights take their
+    conditions and seed from (profile seed, row, flight of the row) alone: every iteration,
+    and the final evaluation, flies the same rows under the same conditions, gusts and pilot,
+    so that what changes from one iteration to the next is the policy. (Drawn afresh each
+    iteration, the conditions swamped the trend: winter flights, with bare trees, had 3-5x
+    the rate of the others.)
     """
     final = iteration == "final"
     it = profile.iterations + 1 if final else int(iteration)
-    rng = np.random.default_rng([profile.seed, it, 1 if final else 0])
     plan: list[tuple[int, str, tuple[str, ...]]] = []
     if it == 0 and not final:
         for r in profile.rows:
@@ -245,20 +249,39 @@ def flight_specs(
         n = profile.eval_flights_per_row if final else profile.rollout_flights_per_row
         for r in profile.rows:
             plan += [(r, "shared", ("eval",) if final else ())] * n
+    demo_conditions = condition_plan(profile, len(plan), [profile.seed, 0])
+    shared_conditions = condition_plan(profile, len(profile.rows) * max(
+        profile.rollout_flights_per_row, profile.eval_flights_per_row), [profile.seed, 7])
     specs, counts = [], {}
     for i, (row, mode, tags) in enumerate(plan):
         j = counts[row] = counts.get(row, -1) + 1
         key = f"{'final' if final else f'it{it}'}-r{row}-{j}{'-vae' if tags == (VAE_ONLY_TAG,) else ''}"
+        if mode == "demonstrate":
+            (season, tod, weather), seed = demo_conditions[i], profile.seed * 1_000_003 + i
+        else:  # the same flight every iteration
+            season, tod, weather = shared_conditions[j * len(profile.rows) + profile.rows.index(row)]
+            seed = profile.seed * 1_000_003 + 500_000 + row * 1_009 + j
         specs.append(FlightSpec(
             key=key, mode=mode, controller=None if mode == "demonstrate" else str(controller_run),
             controller_name=profile.controller, preset=profile.preset, row=row,
-            season=str(rng.choice(profile.seasons)), time_of_day=str(rng.choice(profile.times_of_day)),
-            weather=str(rng.choice(profile.weathers)), orchard_seed=profile.orchard_seed,
-            row_length=profile.row_length, speed=profile.sim.speed,
-            seed=profile.seed * 1_000_003 + it * 10_007 + i + (5_000 if final else 0),
+            season=season, time_of_day=tod, weather=weather, orchard_seed=profile.orchard_seed,
+            row_length=profile.row_length, speed=profile.sim.speed, seed=seed,
             iteration=min(it, profile.iterations + 1), tags=tags,
         ))
     return specs
+
+
+def condition_plan(profile: DaggerProfile, n: int, seed: list[int]) -> list[tuple[str, str, str]]:
+    """``n`` (season, time of day, weather) triples: the seasons in turn, and within each season
+    its (time, weather) pairs in a shuffled order, so no pair repeats until all are used."""
+    rng = np.random.default_rng(seed)
+    pairs = [(t, w) for t in profile.times_of_day for w in profile.weathers]
+    order = {s: rng.permutation(len(pairs)) for s in profile.seasons}
+    out = []
+    for k in range(n):
+        season = profile.seasons[k % len(profile.seasons)]
+        out.append((season, *pairs[order[season][(k // len(profile.seasons)) % len(pairs)]]))
+    return out
 
 
 def rollout_config(profile: DaggerProfile, record: bool = True) -> RolloutConfig:
