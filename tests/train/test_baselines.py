@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from train_helpers import bar_frame, fast_trainer
+from train_helpers import bar_frame, fast_trainer, fly_training_rows_alone
 
 from orchardnav.data.reader import FlightDataset
 from orchardnav.data.torch import Demonstrations
@@ -223,7 +223,8 @@ def test_cli_trains_each_baseline_with_generated_flags(tiny_dataset, tmp_path) -
 # --- closed loop (slow) -------------------------------------------------------------------
 
 CLOSED_LOOP_FLIGHTS = 6
-"""Unwatched flights per controller (rows 0–5 of the training orchard, one each)."""
+"""Unwatched flights per controller (rows 0–5 of the training orchard, one each, in the
+conditions each was demonstrated in)."""
 
 
 @pytest.fixture(scope="module")
@@ -253,7 +254,6 @@ def closed_loop_runs(tmp_path_factory):
 @pytest.fixture(scope="module")
 def closed_loop_distances(closed_loop_runs):
     """Distance flown alone (m) per controller, the same rows and seeds for each."""
-    from orchardnav.eval.rollout import fly_alone
     from orchardnav.models.controller import ConstantController
     from orchardnav.sim.env import OrchardRowEnv
 
@@ -262,17 +262,7 @@ def closed_loop_distances(closed_loop_runs):
     seeds = [9000 + i for i in range(CLOSED_LOOP_FLIGHTS)]
 
     def distances(agent) -> np.ndarray:
-        out = []
-        for i, seed in enumerate(seeds):
-            opts = {
-                "preset": profile.preset,
-                "row": profile.rows[i % len(profile.rows)],
-                "season": "summer",
-                "row_length": profile.row_length,
-                "orchard_seed": profile.orchard_seed,
-            }
-            out.append(fly_alone(env, agent, seed, opts).distance)
-        return np.array(out)
+        return fly_training_rows_alone(env, agent, profile, seeds)
 
     out = {"zero": distances(ConstantController(0.0))}
     out.update({name: distances(load_controller(run)) for name, run in runs.items()})
@@ -286,4 +276,5 @@ def closed_loop_distances(closed_loop_runs):
 def test_trained_baseline_flies_farther_than_zero(closed_loop_distances, name) -> None:
     d = closed_loop_distances
     msg = ", ".join(f"{k} {v.round(1)}" for k, v in d.items())
+    print(msg)
     assert d[name].mean() > d["zero"].mean(), msg

@@ -126,3 +126,14 @@ def test_config_validation():
         PolicyTrainConfig(controlled_by="human")
     with pytest.raises(ValueError, match="'steer'"):
         PolicyTrainConfig(label="steer")
+
+
+def test_shuffled_commands_keep_the_magnitudes_and_lose_the_sign():
+    from orchardnav.train.policy import shuffled_commands
+
+    c = torch.linspace(-0.2, 0.8, 2001)  # a biased command distribution
+    s = shuffled_commands(c, seed=3)
+    torch.testing.assert_close(s.abs().sort().values, c.abs().sort().values)
+    assert abs(float(s.mean())) < 0.05 < float(c.mean())  # no sign left for a mirror flip to tie
+    assert torch.equal(s, shuffled_commands(c, seed=3))
+    assert not torch.equal(s, shuffled_commands(c, seed=4))

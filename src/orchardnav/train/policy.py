@@ -69,7 +69,8 @@ class PolicyTrainConfig:
     """Target column: ``pilot_command`` (the pilot's own, also where a demonstration was
     perturbed) or ``command`` (what flew)."""
     shuffle_commands: bool = False
-    """Control experiment: permute the training commands across samples (breaks the link)."""
+    """Control experiment: permute the training commands across samples, with random signs
+    (breaks the link between frame and command; see `shuffled_commands`)."""
 
     def __post_init__(self) -> None:
         if self.controlled_by not in (PILOT, AGENT, "all"):
@@ -138,6 +139,20 @@ def encode_demonstrations(
         states.append(sample.state.float())
         commands.append(sample.command.float())
     return LatentSet(torch.cat(mus), torch.cat(logvars), torch.cat(states), torch.cat(commands))
+
+
+def shuffled_commands(commands: torch.Tensor, seed: int) -> torch.Tensor:
+    """The commands (N,) permuted across samples and given random signs, for a control policy.
+
+    A permutation alone leaves a link: the mirror flip negates the label of a mirrored frame,
+    so with a nonzero mean command the policy learns to tell mirrored frames from original
+    ones, and a simulated drone that holds a crab angle against a constant side drift sees
+    mostly "original" frames yawed one way. Random signs make the labels' mean zero for both.
+    """
+    g = torch.Generator().manual_seed(seed)
+    perm = torch.randperm(len(commands), generator=g)
+    signs = torch.randint(0, 2, (len(commands),), generator=g).to(commands.dtype) * 2 - 1
+    return commands[perm] * signs
 
 
 def _null():
@@ -297,13 +312,9 @@ def train_policy(
             val_set = encode_demonstrations(ctrl.encoder, val_demos, device, False,
                                             num_workers=workers, amp=amp, progress=tcfg.progress)
     if cfg.shuffle_commands:
-        g = torch.Generator().manual_seed(tcfg.seed + 1)
-        if isinstance(train_set, LatentSet):
-            train_set.command = train_set.command[torch.randperm(len(train_set), generator=g)]
-        else:
-            train_demos.commands = train_demos.commands[
-                torch.randperm(len(train_demos), generator=g)
-            ]
+        labelled = train_set if isinstance(train_set, LatentSet) else train_demos
+        attr = "command" if isinstance(train_set, LatentSet) else "commands"
+        setattr(labelled, attr, shuffled_commands(getattr(labelled, attr), tcfg.seed + 1))
     task = PolicyTask(ctrl, cfg)
     Trainer(task, tcfg, train_set, val_set, out_dir).fit(resume=resume)
     return out_dir

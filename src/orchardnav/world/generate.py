@@ -22,7 +22,7 @@ from orchardnav.world.spec import (
     Tree,
 )
 
-# Canopy size by season: dense foliage in late spring, bare trees in winter (issue text, paper 4.1).
+# Canopy size by season: dense foliage in late spring, bare trees in winter (paper, Sec. 4.1).
 _SEASON_CANOPY_SCALE = {"spring": 1.1, "summer": 1.0, "autumn": 0.95, "winter": 0.0}
 # Sun elevation (deg) and azimuth of the light's travel (deg from +x, counter-clockwise).
 _SUN = {"morning": (22.0, 170.0), "noon": (65.0, 95.0), "afternoon": (28.0, 15.0)}
