@@ -157,8 +157,8 @@ def quick_profile() -> DaggerProfile:
     β is the paper's 3 scaled by the pixel count (64² / 128²): the reconstruction term is summed
     over pixels, so on smaller frames the paper's β weighs the KL term more and the latent
     collapses (measured at 32 px: latent-mean spread 0.19 at β = 3, 0.38 at β = 0.1875). Flown
-    alone on the six rows, this VAE's policy went 10.6 m on average against 6.0 m for a 32 px,
-    latent-64, 12-epoch VAE (a constant command: 12.3 m)."""
+    alone on the six training rows after the (perturbed) demonstrations, this VAE's policy
+    went 15.7 m on average (a constant command: 12.9 m)."""
     trainer = TrainerConfig(epochs=30, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
     return DaggerProfile(
         name="quick",
