@@ -1,4 +1,5 @@
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -86,7 +87,7 @@ def test_expert_flies_a_row_of_each_preset(preset):
 @pytest.mark.parametrize("season", SEASONS)
 @pytest.mark.parametrize("tod", TIMES_OF_DAY)
 def test_expert_flies_every_season_and_time(preset, season, tod):
-    log = _fly_expert(preset, 2, season, tod, hash((preset, season, tod)) % 1000)
+    log = _fly_expert(preset, 2, season, tod, zlib.crc32(f"{preset}/{season}/{tod}".encode()) % 1000)
     assert log.outcome == "complete", log.summary()
 
 
