@@ -239,8 +239,9 @@ def flight_specs(
     """
     final = iteration == "final"
     it = profile.iterations + 1 if final else int(iteration)
+    demonstrating = it == 0 and not final
     plan: list[tuple[int, str, tuple[str, ...]]] = []
-    if it == 0 and not final:
+    if demonstrating:
         for r in profile.rows:
             plan += [(r, "demonstrate", ())] * profile.demo_flights_per_row
         for r in profile.rows:
@@ -249,17 +250,17 @@ def flight_specs(
         n = profile.eval_flights_per_row if final else profile.rollout_flights_per_row
         for r in profile.rows:
             plan += [(r, "shared", ("eval",) if final else ())] * n
-    demo_conditions = condition_plan(profile, len(plan), [profile.seed, 0])
-    shared_conditions = condition_plan(profile, len(profile.rows) * max(
-        profile.rollout_flights_per_row, profile.eval_flights_per_row), [profile.seed, 7])
+    # A plan's k-th conditions do not depend on its length, so the agent's flights of every
+    # iteration and of the final evaluation read the same list.
+    conditions = condition_plan(profile, len(plan), [profile.seed, 0 if demonstrating else 7])
     specs, counts = [], {}
     for i, (row, mode, tags) in enumerate(plan):
         j = counts[row] = counts.get(row, -1) + 1
         key = f"{'final' if final else f'it{it}'}-r{row}-{j}{'-vae' if tags == (VAE_ONLY_TAG,) else ''}"
-        if mode == "demonstrate":
-            (season, tod, weather), seed = demo_conditions[i], profile.seed * 1_000_003 + i
+        if demonstrating:
+            (season, tod, weather), seed = conditions[i], profile.seed * 1_000_003 + i
         else:  # the same flight every iteration
-            season, tod, weather = shared_conditions[j * len(profile.rows) + profile.rows.index(row)]
+            season, tod, weather = conditions[j * len(profile.rows) + profile.rows.index(row)]
             seed = profile.seed * 1_000_003 + 500_000 + row * 1_009 + j
         specs.append(FlightSpec(
             key=key, mode=mode, controller=None if mode == "demonstrate" else str(controller_run),

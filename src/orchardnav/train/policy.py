@@ -101,14 +101,14 @@ class LatentSet(Dataset):
     or 1 (original only).
     """
 
-    def __init__(self, mu, logvar, state, command) -> None:
-        self.mu, self.logvar, self.state, self.command = mu, logvar, state, command
+    def __init__(self, mu, logvar, states, commands) -> None:
+        self.mu, self.logvar, self.states, self.commands = mu, logvar, states, commands
 
     def __len__(self) -> int:
-        return self.state.shape[0]
+        return self.states.shape[0]
 
     def __getitem__(self, i: int):
-        return self.mu[i], self.logvar[i], self.state[i], self.command[i]
+        return self.mu[i], self.logvar[i], self.states[i], self.commands[i]
 
 
 @torch.no_grad()
@@ -313,8 +313,7 @@ def train_policy(
                                             num_workers=workers, amp=amp, progress=tcfg.progress)
     if cfg.shuffle_commands:
         labelled = train_set if isinstance(train_set, LatentSet) else train_demos
-        attr = "command" if isinstance(train_set, LatentSet) else "commands"
-        setattr(labelled, attr, shuffled_commands(getattr(labelled, attr), tcfg.seed + 1))
+        labelled.commands = shuffled_commands(labelled.commands, tcfg.seed + 1)
     task = PolicyTask(ctrl, cfg)
     Trainer(task, tcfg, train_set, val_set, out_dir).fit(resume=resume)
     return out_dir
