@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from orchardnav.controller import Controller
 from orchardnav.data.cache import resize_frame
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE, OBS_STATE, STATE_DIM
-from orchardnav.models.controller import Controller
 from orchardnav.models.dronet import (
     PRETRAINED_CONFIG,
     DroNet,

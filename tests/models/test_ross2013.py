@@ -10,10 +10,10 @@ import pytest
 import torch
 from scipy import ndimage
 
+from orchardnav.controller import Controller
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE, OBS_STATE, STATE_DIM
 from orchardnav.models import features as F
-from orchardnav.models.controller import Controller
 from orchardnav.models.ross2013 import (
     Ross2013Config,
     Ross2013Controller,

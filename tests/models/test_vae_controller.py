@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from orchardnav.controller import Controller
 from orchardnav.keys import OBS_IMAGE, OBS_STATE, STATE_DIM
 from orchardnav.models.checkpoint import RunConfig, save_weights, write_run_config
-from orchardnav.models.controller import Controller
 from orchardnav.models.policy import LatentPolicy, PolicyConfig
 from orchardnav.models.registry import load_controller
 from orchardnav.models.vae import VAE, VAEConfig

@@ -4,7 +4,7 @@ import zlib
 import numpy as np
 import pytest
 
-from orchardnav.models.controller import ConstantController
+from orchardnav.controller import ConstantController
 from orchardnav.pilot.expert import ExpertConfig, expert_yaw_rate
 from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot, is_safe, is_unsafe
 from orchardnav.pilot.shared_control import DemoNoiseConfig, PilotConfig, SimulatedPilot, fly, fly_expert

@@ -12,12 +12,12 @@ import pytest
 import torch
 from train_helpers import bar_frame, fast_trainer, fly_training_rows_alone
 
+from orchardnav.controller import Controller
 from orchardnav.data.reader import FlightDataset
 from orchardnav.data.torch import Demonstrations
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE, OBS_STATE, STATE_DIM
 from orchardnav.models.checkpoint import read_provenance, read_run_config
-from orchardnav.models.controller import Controller
 from orchardnav.models.dronet import DroNetConfig, DroNetController, SteeringMap
 from orchardnav.models.features import Ross2013FeatureConfig, frame_features
 from orchardnav.models.keras_dronet import WEIGHTS_ENV, load_keras_dronet
@@ -168,12 +168,13 @@ def test_bad_baseline_requests_are_project_errors(tiny_dataset, tmp_path, monkey
 def test_cli_trains_each_baseline_with_generated_flags(tiny_dataset, tmp_path) -> None:
     from typer.testing import CliRunner
 
+    from orchardnav.cli.flags import flags_of
     from orchardnav.cli.main import app
-    from orchardnav.cli.train import flags_of
+    from orchardnav.cli.train import style_of
     from orchardnav.train.baselines import config_type
 
     for name in ("ross2013", "dronet", "dronet-pretrained"):
-        assert all(f.help for f in flags_of(config_type(name))), name
+        assert all(f.help for f in flags_of(config_type(name), style_of(config_type(name)))), name
     runner = CliRunner()
     common = ["--data", str(tiny_dataset), "--val-fraction", "0.25", "--no-progress"]
     res = runner.invoke(
@@ -254,7 +255,7 @@ def closed_loop_runs(tmp_path_factory):
 @pytest.fixture(scope="module")
 def closed_loop_distances(closed_loop_runs):
     """Distance flown alone (m) per controller, the same rows and seeds for each."""
-    from orchardnav.models.controller import ConstantController
+    from orchardnav.controller import ConstantController
     from orchardnav.sim.env import OrchardRowEnv
 
     profile, runs = closed_loop_runs

@@ -7,8 +7,9 @@ import json
 import torch
 from typer.testing import CliRunner
 
+from orchardnav.cli.flags import flags_of
 from orchardnav.cli.main import app
-from orchardnav.cli.train import flags_of
+from orchardnav.cli.train import style_of
 from orchardnav.models.checkpoint import read_run_config
 from orchardnav.train.policy import PolicyTrainConfig
 from orchardnav.train.vae import VAETrainConfig
@@ -21,10 +22,10 @@ TINY = ["--image-size", "32", "--latent-dim", "8", "--epochs", "1", "--batch-siz
 
 
 def test_every_scalar_field_is_a_flag_with_help():
-    flags = {f.param: f for f in flags_of(VAETrainConfig)}
+    flags = {f.param: f for f in flags_of(VAETrainConfig, style_of(VAETrainConfig))}
     assert {"epochs", "batch_size", "lr", "image_size", "beta", "augment_flip_p"} <= set(flags)
     assert all(f.help for f in flags.values())
-    pflags = {f.param for f in flags_of(PolicyTrainConfig)}
+    pflags = {f.param for f in flags_of(PolicyTrainConfig, style_of(PolicyTrainConfig))}
     assert "latent_dim" not in pflags and "sample_latent" in pflags
 
 

@@ -10,7 +10,7 @@ import dataclasses
 import pytest
 from train_helpers import fly_training_rows_alone
 
-from orchardnav.models.controller import ConstantController
+from orchardnav.controller import ConstantController
 from orchardnav.models.registry import load_controller
 from orchardnav.train.dagger import aggregate, fit, quick_profile, roll_out, vae_run_for
 

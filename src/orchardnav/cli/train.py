@@ -9,109 +9,27 @@ field is a flag (``trainer.batch_size`` → ``--batch-size``, ``model.image_size
 
 from __future__ import annotations
 
-import ast
-import dataclasses
 import functools
 import inspect
-import textwrap
-import typing
 from pathlib import Path
 from typing import Any
 
 import typer
 
-from orchardnav.config import load_yaml
+from orchardnav.cli.flags import FlagStyle, build_config, command_with_flags, param
 
 app = typer.Typer(help="Fit the VAE, the latent policy and the baselines.", no_args_is_help=True)
 
-SCALARS = (bool, int, float, str)
-UNPREFIXED = ("trainer", "model")
-"""Nested sections whose fields are flags without a prefix."""
-HIDDEN = {("model", "latent_dim"), ("model", "state_dim")}
-"""Fields with no flag: the policy takes its latent size from the VAE and the state is fixed."""
+TRAIN_STYLE = FlagStyle(unprefixed=("trainer", "model"))
+"""Trainer and model fields are flags without a prefix."""
+POLICY_STYLE = FlagStyle(unprefixed=("trainer", "model"),
+                         hidden=frozenset({("model", "latent_dim"), ("model", "state_dim")}))
+"""The policy takes its latent size from the VAE and the state is fixed: those get no flag."""
 
 
-def field_docs(cls: type) -> dict[str, str]:
-    """The one-line docstring under each field of a dataclass (and its bases), by field name."""
-    docs: dict[str, str] = {}
-    for klass in reversed(cls.__mro__):  # a subclass's docstring wins over its base's
-        if not dataclasses.is_dataclass(klass):
-            continue
-        try:
-            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
-        except (OSError, TypeError):
-            continue
-        body = tree.body[0].body  # type: ignore[attr-defined]
-        for node, nxt in zip(body, body[1:], strict=False):
-            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                    and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
-                    and isinstance(nxt.value.value, str)):
-                docs[node.target.id] = " ".join(nxt.value.value.split())
-    return docs
-
-
-@dataclasses.dataclass(frozen=True)
-class Flag:
-    """One generated option."""
-
-    param: str
-    """Python parameter name."""
-    path: tuple[str, ...]
-    """Where it goes in the config, e.g. ("trainer", "batch_size")."""
-    type: type
-    """bool, int, float or str."""
-    help: str
-    """From the field's docstring."""
-
-
-def flags_of(cls: type, prefix: tuple[str, ...] = ()) -> list[Flag]:
-    """Flags for the scalar fields of ``cls`` and of its nested dataclass fields."""
-    hints = typing.get_type_hints(cls)
-    docs = field_docs(cls)
-    out: list[Flag] = []
-    for f in dataclasses.fields(cls):
-        tp = hints[f.name]
-        if dataclasses.is_dataclass(tp):
-            out += flags_of(tp, (*prefix, f.name))
-            continue
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if tp not in SCALARS and not (len(args) == 1 and args[0] in SCALARS):
-            continue  # tuples and the like: --config
-        base = tp if tp in SCALARS else args[0]
-        path = (*prefix, f.name)
-        if cls.__name__ == "PolicyConfig" and path[-2:] in HIDDEN:
-            continue
-        shown = [p for p in path[:-1] if p not in UNPREFIXED] + [path[-1]]
-        out.append(Flag("_".join(shown), path, base, docs.get(f.name, "")))
-    names = [fl.param for fl in out]
-    dupes = {n for n in names if names.count(n) > 1}
-    if dupes:
-        raise RuntimeError(f"{cls.__name__}: generated flags collide: {sorted(dupes)}")
-    return out
-
-
-def _option(flag: Flag) -> inspect.Parameter:
-    name = "--" + flag.param.replace("_", "-")
-    decl = f"{name}/--no-{name[2:]}" if flag.type is bool else name
-    return inspect.Parameter(
-        flag.param, inspect.Parameter.KEYWORD_ONLY,
-        default=typer.Option(None, decl, help=flag.help, show_default=False),
-        annotation=flag.type | None,
-    )
-
-
-def build_config(
-    cls: type, config_file: Path | None, values: dict[str, Any], base: Any = None
-) -> Any:
-    """``base`` (or ``config_file``, or the defaults), then every flag that was given."""
-    cfg = base
-    if cfg is None:
-        cfg = load_yaml(cls, config_file) if config_file is not None else cls()
-    for flag in flags_of(cls):
-        value = values.get(flag.param)
-        if value is not None:
-            cfg = _replace(cfg, flag.path, value)
-    return cfg
+def style_of(cls: type) -> FlagStyle:
+    """How the fields of training config ``cls`` become flags."""
+    return POLICY_STYLE if cls.__name__ == "PolicyTrainConfig" else TRAIN_STYLE
 
 
 def _saved_config(cls: type, run_dir: Path) -> Any:
@@ -124,38 +42,20 @@ def _saved_config(cls: type, run_dir: Path) -> Any:
     return from_dict(cls, read_run_config(run_dir).train)
 
 
-def _replace(obj: Any, path: tuple[str, ...], value: Any) -> Any:
-    from orchardnav.errors import OrchardNavError
-
-    if len(path) > 1:
-        value = _replace(getattr(obj, path[0]), path[1:], value)
-    try:
-        return dataclasses.replace(obj, **{path[0]: value})
-    except ValueError as exc:
-        raise OrchardNavError(f"--{path[-1].replace('_', '-')}: {exc}") from exc
-
-
 def _command(cls: type, fixed: list[inspect.Parameter], run: Any, doc: str) -> Any:
     """A typer command with ``fixed`` parameters, then one option per config flag."""
-    flags = flags_of(cls)
 
-    def command(**kwargs: Any) -> None:
+    def call(kwargs: dict[str, Any], values: dict[str, Any]) -> None:
         config_file = kwargs.pop("config")
         base = None
         if kwargs["resume"] and config_file is None:
             base = _saved_config(cls, kwargs["out"])
-        cfg = build_config(cls, config_file, kwargs, base)
-        run(cfg, kwargs)
+        run(build_config(cls, config_file, values, base, style_of(cls)), kwargs)
 
-    params = fixed + [_option(f) for f in flags]
-    command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
-    command.__doc__ = doc
-    return command
+    return command_with_flags(cls, fixed, call, doc, style_of(cls))
 
 
-def _p(name: str, tp: Any, default: Any) -> inspect.Parameter:
-    return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=tp)
-
+_p = param
 
 _DATA = _p("data", Path, typer.Option(..., "--data", help="Flight dataset folder."))
 _OUT = _p("out", Path, typer.Option(..., "--out", help="Run folder to write."))

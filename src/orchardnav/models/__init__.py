@@ -1,6 +1,6 @@
 """orchardnav.models: torch modules and the `Controller` protocol.
 
-Names are imported lazily, so ``orchardnav.models.controller`` stays torch-free for callers that
+Names are imported lazily, so ``orchardnav.controller`` stays torch-free for callers that
 only need the protocol.
 """
 
@@ -10,8 +10,8 @@ import importlib
 from typing import Any
 
 _LAZY = {
-    "Controller": "orchardnav.models.controller",
-    "ConstantController": "orchardnav.models.controller",
+    "Controller": "orchardnav.controller",
+    "ConstantController": "orchardnav.controller",
     "VAE": "orchardnav.models.vae",
     "VAEConfig": "orchardnav.models.vae",
     "LatentPolicy": "orchardnav.models.policy",

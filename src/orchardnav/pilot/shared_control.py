@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from orchardnav.controller import Controller
 from orchardnav.keys import AGENT, OBS_IMAGE, OBS_STATE, PILOT
-from orchardnav.models.controller import Controller
 from orchardnav.pilot.expert import Expert, ExpertConfig
 from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot
 from orchardnav.sim import constants as C

@@ -1,0 +1,163 @@
+"""Command-line options generated from config dataclasses: a flag and a config key never disagree.
+
+Every scalar field (bool, int, float, str, or one of them or None) of a frozen dataclass, and of
+its nested dataclass fields, becomes a ``--flag`` whose help is the field's one-line docstring.
+Nested sections are prefixed (``augment.flip_p`` → ``--augment-flip-p``) unless listed in
+``unprefixed`` (``trainer.batch_size`` → ``--batch-size``). Tuples and the like are set with a
+YAML ``--config`` file, which flags then override. `add_flags` gives a typer command one option
+per flag; `build_config` turns the given values back into a config.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import textwrap
+import typing
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from orchardnav.config import load_yaml
+from orchardnav.errors import OrchardNavError
+
+SCALARS = (bool, int, float, str)
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The one-line docstring under each field of a dataclass (and its bases), by field name."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):  # a subclass's docstring wins over its base's
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError):
+            continue
+        body = tree.body[0].body  # type: ignore[attr-defined]
+        for node, nxt in zip(body, body[1:], strict=False):
+            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                    and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                    and isinstance(nxt.value.value, str)):
+                docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+@dataclasses.dataclass(frozen=True)
+class Flag:
+    """One generated option."""
+
+    param: str
+    """Python parameter name."""
+    path: tuple[str, ...]
+    """Where it goes in the config, e.g. ("trainer", "batch_size")."""
+    type: type
+    """bool, int, float or str."""
+    help: str
+    """From the field's docstring."""
+
+
+@dataclasses.dataclass(frozen=True)
+class FlagStyle:
+    """How a config's fields are named as flags."""
+
+    unprefixed: tuple[str, ...] = ()
+    """Nested sections whose fields are flags without the section's prefix."""
+    hidden: frozenset[tuple[str, ...]] = frozenset()
+    """Field paths that get no flag."""
+    only: tuple[str, ...] | None = None
+    """Top-level fields to expose (None: all)."""
+
+
+def flags_of(cls: type, style: FlagStyle = FlagStyle(), prefix: tuple[str, ...] = ()) -> list[Flag]:
+    """Flags for the scalar fields of ``cls`` and of its nested dataclass fields."""
+    hints = typing.get_type_hints(cls)
+    docs = field_docs(cls)
+    out: list[Flag] = []
+    for f in dataclasses.fields(cls):
+        if not prefix and style.only is not None and f.name not in style.only:
+            continue
+        tp = hints[f.name]
+        path = (*prefix, f.name)
+        if path in style.hidden:
+            continue
+        if dataclasses.is_dataclass(tp):
+            out += flags_of(tp, style, path)  # type: ignore[arg-type]
+            continue
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if tp not in SCALARS and not (len(args) == 1 and args[0] in SCALARS):
+            continue  # tuples and the like: --config
+        base = tp if tp in SCALARS else args[0]
+        shown = [p for p in path[:-1] if p not in style.unprefixed] + [path[-1]]
+        out.append(Flag("_".join(shown), path, base, docs.get(f.name, "")))
+    names = [fl.param for fl in out]
+    dupes = {n for n in names if names.count(n) > 1}
+    if dupes:
+        raise RuntimeError(f"{cls.__name__}: generated flags collide: {sorted(dupes)}")
+    return out
+
+
+def option(flag: Flag) -> inspect.Parameter:
+    """The typer option of ``flag`` (default None: not given, the config's value stands)."""
+    name = "--" + flag.param.replace("_", "-")
+    decl = f"{name}/--no-{name[2:]}" if flag.type is bool else name
+    return inspect.Parameter(
+        flag.param, inspect.Parameter.KEYWORD_ONLY,
+        default=typer.Option(None, decl, help=flag.help, show_default=False),
+        annotation=flag.type | None,
+    )
+
+
+def build_config(
+    cls: type, config_file: Path | None, values: dict[str, Any], base: Any = None,
+    style: FlagStyle = FlagStyle(),
+) -> Any:
+    """``base`` (or ``config_file``, or the defaults), then every flag that was given."""
+    cfg = base
+    if cfg is None:
+        cfg = load_yaml(cls, config_file) if config_file is not None else cls()
+    for flag in flags_of(cls, style):
+        value = values.get(flag.param)
+        if value is not None:
+            cfg = replace_path(cfg, flag.path, value)
+    return cfg
+
+
+def replace_path(obj: Any, path: tuple[str, ...], value: Any) -> Any:
+    """``obj`` with the (nested) field at ``path`` set to ``value``; a bad value is one error line."""
+    if len(path) > 1:
+        value = replace_path(getattr(obj, path[0]), path[1:], value)
+    try:
+        return dataclasses.replace(obj, **{path[0]: value})
+    except (ValueError, OrchardNavError) as exc:
+        raise OrchardNavError(f"--{path[-1].replace('_', '-')}: {exc}") from exc
+
+
+def param(name: str, tp: Any, default: Any) -> inspect.Parameter:
+    """A keyword-only parameter of a generated command."""
+    return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=tp)
+
+
+def command_with_flags(
+    cls: type, fixed: list[inspect.Parameter], run: Any, doc: str, style: FlagStyle = FlagStyle(),
+) -> Any:
+    """A typer command taking ``fixed`` parameters, then one option per flag of ``cls``.
+
+    ``run(kwargs, flag_values)`` is called with the fixed parameters' values and the flags'
+    (None where not given); `build_config` turns the latter into a config.
+    """
+    flags = flags_of(cls, style)
+    names = {f.param for f in flags}
+    clash = names & {p.name for p in fixed}
+    if clash:
+        raise RuntimeError(f"{cls.__name__}: flags {sorted(clash)} clash with the command's own")
+
+    def command(**kwargs: Any) -> None:
+        values = {k: kwargs.pop(k) for k in list(kwargs) if k in names}
+        run(kwargs, values)
+
+    command.__signature__ = inspect.Signature(fixed + [option(f) for f in flags])  # type: ignore[attr-defined]
+    command.__doc__ = doc
+    return command
