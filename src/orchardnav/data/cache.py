@@ -14,15 +14,16 @@ import os
 from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-from tqdm import tqdm
 
 from orchardnav.data.reader import FlightDataset
 from orchardnav.data.schema import CACHE_DIR, episode_name
 from orchardnav.errors import OrchardNavError
+from orchardnav.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -106,14 +107,14 @@ class FrameCache:
         total = sum(self.ds.episode(e).n_ticks for e in todo)
         log.info("resizing %d frames of %d episodes to %d px", total, len(todo), self.size)
         with (
-            tqdm(total=total, desc=f"cache {self.size}px", unit="frame",
+            progress_bar(total=total, desc=f"cache {self.size}px", unit="frame",
                  disable=not self.progress) as bar,
             ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool,
         ):
             for eid in todo:
                 self._build(eid, pool, bar)
 
-    def _build(self, eid: int, pool: ThreadPoolExecutor, bar: tqdm) -> None:
+    def _build(self, eid: int, pool: ThreadPoolExecutor, bar: Any) -> None:
         data, meta = self._paths(eid)
         n, s = self.ds.episode(eid).n_ticks, self.size
         fingerprint = self.ds.fingerprint(eid)

@@ -16,7 +16,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from orchardnav.data import codec as codecs
 from orchardnav.data.recorder import Recorder
@@ -24,6 +23,7 @@ from orchardnav.data.schema import EpisodeMeta
 from orchardnav.data.staging import staged
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, PILOT, STATE_NAMES
+from orchardnav.progress import progress_bar
 
 STATES_FILE = "states.csv"
 IMAGES_DIR = "color"
@@ -194,7 +194,7 @@ def import_neptune(
     src = Path(src)
     flights = find_flights(src)
     with staged(dst, append=append) as tmp, Recorder(tmp, fsync_interval_s=None) as rec:
-        for flight in tqdm(flights, desc="flights", unit="flight", disable=not progress):
+        for flight in progress_bar(flights, desc="flights", unit="flight", disable=not progress):
             _import_flight(rec, src, flight, iteration, tuple(tags), codec, progress)
     return len(flights)
 
@@ -226,7 +226,7 @@ def _import_flight(
     state_idx = [col[STATE_COLUMNS[n]] for n in STATE_NAMES]
     extra_idx = [col[n] for n in extra_columns]
     shape = first.shape
-    for i, path in enumerate(tqdm(images, desc=str(rel), unit="frame", leave=False,
+    for i, path in enumerate(progress_bar(images, desc=str(rel), unit="frame", leave=False,
                                   disable=not progress)):
         if i == 0:
             image, data, fmt = first, first_bytes, first_fmt

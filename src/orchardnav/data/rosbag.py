@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from orchardnav.data import codec as codecs
 from orchardnav.data.recorder import Recorder
@@ -28,6 +27,7 @@ from orchardnav.data.schema import EpisodeMeta
 from orchardnav.data.staging import staged
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, MAX_YAW_RATE_DEG, PILOT
+from orchardnav.progress import progress_bar
 
 RCIN_MSG = """\
 std_msgs/Header header
@@ -309,7 +309,7 @@ def _read_bag(
     scale = 1.0 / math.radians(MAX_YAW_RATE_DEG)
     last_t = -math.inf
     shape = None
-    for k, (conn, bag_ns, raw) in enumerate(tqdm(
+    for k, (conn, bag_ns, raw) in enumerate(progress_bar(
             reader.messages(connections=img_conns), total=n_img, desc=path.name,
             unit="frame", disable=not progress)):
         what = f"{path}: {conn.topic} message {k}"

@@ -279,7 +279,7 @@ def run_flights(
     Returns:
         The results in the order of ``specs``.
     """
-    from tqdm.auto import tqdm
+    from orchardnav.progress import progress_bar
 
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
@@ -297,7 +297,7 @@ def run_flights(
             results[s.key] = done
         else:
             todo.append(s)
-    bar = tqdm(total=len(specs), initial=len(results), desc=desc, disable=not progress, leave=False)
+    bar = progress_bar(total=len(specs), initial=len(results), desc=desc, disable=not progress, leave=False)
     try:
         if todo and (workers == 1 or len(todo) == 1):
             for s in todo:

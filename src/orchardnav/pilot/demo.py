@@ -9,9 +9,9 @@ from typing import Any
 
 import imageio.v3 as iio
 import numpy as np
-from tqdm import tqdm
 
 from orchardnav.pilot.shared_control import SimulatedPilot, fly
+from orchardnav.progress import progress_bar
 from orchardnav.sim import SimConfig
 from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.world import Track, save_map
@@ -44,7 +44,7 @@ def fly_presets(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary: dict[str, Any] = {"row": row, "seed": seed, "flights": {}}
-    for preset in tqdm(presets, desc="flying", unit="row"):
+    for preset in progress_bar(presets, desc="flying", unit="row"):
         env = OrchardRowEnv(
             preset=preset,
             season=season,

@@ -218,7 +218,7 @@ def demonstration_features(
     Returns:
         (features float32 (N, D), episode id (N,)).
     """
-    from tqdm.auto import tqdm
+    from orchardnav.progress import progress_bar
 
     if demos.size != cfg.features.image_size:
         raise ValueError(
@@ -226,7 +226,7 @@ def demonstration_features(
         )
     out = np.empty((len(demos), cfg.features.dim), dtype=np.float32)
     groups = np.empty(len(demos), dtype=np.int64)
-    for i in tqdm(range(len(demos)), desc="features", disable=not progress, leave=False):
+    for i in progress_bar(range(len(demos)), desc="features", disable=not progress, leave=False):
         eid, tick = demos.index(i)
         frames = demos.cache.frames(eid)  # (T, 3, S, S) uint8, every tick of the episode
         pair = np.asarray(frames[max(tick - 1, 0) : tick + 1]).transpose(0, 2, 3, 1)

@@ -483,14 +483,14 @@ def run_dagger(
 
     A workdir that already holds a finished run is left as it is and its summary returned.
     """
-    from tqdm.auto import tqdm
+    from orchardnav.progress import progress_bar
 
     workdir = Path(workdir)
     if check_workdir(workdir, profile):
         log.info("%s: already finished; nothing to do", workdir)
         return json.loads((workdir / SUMMARY_FILE).read_text())
     policy: Path | None = None
-    bar = tqdm(range(profile.iterations + 1), desc="iterations", disable=not progress)
+    bar = progress_bar(range(profile.iterations + 1), desc="iterations", disable=not progress)
     for k in bar:
         here = iteration_dir(workdir, k)
         metrics_path = here / "metrics.json"

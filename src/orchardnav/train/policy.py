@@ -123,13 +123,13 @@ def encode_demonstrations(
     progress: bool = False,
 ) -> LatentSet:
     """μ, log σ² of every demonstration frame (and of its mirror image when ``mirror``)."""
-    from tqdm.auto import tqdm
+    from orchardnav.progress import progress_bar
 
     encoder.eval()
     mus, logvars, states, commands = [], [], [], []
     loader = DataLoader(demos, batch_size=batch_size, shuffle=False, num_workers=num_workers,
                         pin_memory=device.type == "cuda")
-    for sample in tqdm(loader, desc="encode", disable=not progress, leave=False):
+    for sample in progress_bar(loader, desc="encode", disable=not progress, leave=False):
         x = to_model_range(sample.image.to(device, non_blocking=True))  # (B, 3, S, S)
         views = [x, x.flip(-1)] if mirror else [x]
         with torch.autocast(device.type, dtype=amp) if amp else _null():

@@ -37,7 +37,6 @@ from typing import Any
 import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler
-from tqdm.auto import tqdm
 
 from orchardnav.errors import OrchardNavError
 from orchardnav.models.checkpoint import (
@@ -45,6 +44,7 @@ from orchardnav.models.checkpoint import (
     load_resume_state,
     save_resume_state,
 )
+from orchardnav.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -314,7 +314,7 @@ class Trainer:
         self.task.set_mode(True)
         sums: dict[str, float] = {}
         count = 0
-        bar = tqdm(
+        bar = progress_bar(
             total=steps_total, initial=start, desc=f"epoch {self.epoch + 1}/{cfg.epochs}",
             disable=not cfg.progress, leave=False, unit="step",
         )
@@ -355,7 +355,7 @@ class Trainer:
         sums: dict[str, float] = {}
         count = 0
         loader = self._loader(self.val_set, None)
-        for raw in tqdm(loader, desc="validate", disable=not self.cfg.progress, leave=False):
+        for raw in progress_bar(loader, desc="validate", disable=not self.cfg.progress, leave=False):
             batch = self.task.prepare_batch(raw, False, rng)
             with self.autocast():
                 losses = self.task.losses(batch, False, rng)
