@@ -10,6 +10,7 @@ from PIL import Image
 
 from orchardnav.data import EpisodeMeta, Recorder
 from orchardnav.keys import AGENT, PILOT
+from orchardnav.tick import Tick
 
 NEPTUNE_COLUMNS = [
     "time", "utm_pos_x", "utm_pos_y", "heading", "odom_pos_x", "odom_pos_y", "odom_pos_z",
@@ -37,9 +38,9 @@ def record(root: Path, episodes: int = 2, ticks: int = 10, codec: str = "raw",
                                           tags=tags, seed=e, speed=0.6, config={"e": e}))
             for i in range(ticks):
                 state = np.arange(6, dtype=np.float32) + i
-                rec.append(timestamp=i / 30, image=frame(i), state=state, command=0.1 * i - 0.4,
-                           controlled_by=PILOT if i % 2 else AGENT,
-                           pilot_command=0.05 * i, iteration=e)
+                rec.append(Tick(timestamp=i / 30, image=frame(i), state=state,
+                                command=0.1 * i - 0.4, controlled_by=PILOT if i % 2 else AGENT,
+                                pilot_command=0.05 * i, iteration=e))
             rec.end_episode(extra={"outcome": "end_of_row", "distance_m": 10.0 + e})
 
 

@@ -11,20 +11,22 @@ from pathlib import Path
 
 import numpy as np
 
-from orchardnav.data import FlightDataset, Recorder
+from orchardnav.data import EpisodeMeta, FlightDataset, Recorder
+from orchardnav.tick import Tick
 
 CHILD = r"""
 import os, sys, time
 import numpy as np
 from orchardnav.data import EpisodeMeta, Recorder
+from orchardnav.tick import Tick
 rec = Recorder(sys.argv[1], codec="jpeg")
 rec.begin_episode(EpisodeMeta(source="sim", tags=("cut",)))
 rng = np.random.default_rng(0)
 i = 0
 while True:
     img = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)
-    rec.append(timestamp=i / 30, image=img, state=np.zeros(6), command=0.0,
-               controlled_by="agent")
+    rec.append(Tick(timestamp=i / 30, image=img, state=np.zeros(6), command=0.0,
+                    controlled_by="agent"))
     i += 1
     with open(sys.argv[2] + ".tmp", "w") as f:
         f.write(str(i))
@@ -58,8 +60,8 @@ def test_sigkill_mid_flight(tmp_path: Path) -> None:
     # The next recorder recovers it into a tick table and appends after it.
     with Recorder(root) as rec:
         assert rec.begin_episode(ds.episodes[0].meta) == 1
-        rec.append(timestamp=0.0, image=np.zeros((480, 640, 3), np.uint8), state=np.zeros(6),
-                   command=0.0, controlled_by="pilot")
+        rec.append(Tick(timestamp=0.0, image=np.zeros((480, 640, 3), np.uint8),
+                        state=np.zeros(6), command=0.0, controlled_by="pilot"))
         rec.end_episode()
     ds2 = FlightDataset(root)
     assert ds2.episode(0).status == "incomplete" and ds2.episode(0).n_ticks == ep.n_ticks
@@ -71,12 +73,10 @@ def test_sigkill_mid_flight(tmp_path: Path) -> None:
 def test_torn_last_record_is_dropped(tmp_path: Path) -> None:
     root = tmp_path / "ds"
     rec = Recorder(root, codec="raw")
-    from orchardnav.data import EpisodeMeta
-
     rec.begin_episode(EpisodeMeta())
     for i in range(5):
-        rec.append(timestamp=float(i), image=np.full((8, 8, 3), i, np.uint8),
-                   state=np.zeros(6), command=0.0, controlled_by="agent")
+        rec.append(Tick(timestamp=float(i), image=np.full((8, 8, 3), i, np.uint8),
+                        state=np.zeros(6), command=0.0, controlled_by="agent"))
     # As if killed mid-write: the 5th record torn, the 4th tick's frame (192 B) cut short.
     journal = root / "journal" / "000000.bin"
     data = journal.read_bytes()

@@ -12,8 +12,10 @@ import pytest
 from data_helpers import frame, record
 
 from orchardnav.data import EpisodeMeta, FlightDataset, Recorder
+from orchardnav.data import codec as codecs
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import STATE_NAMES
+from orchardnav.tick import EncodedFrame, Tick
 
 
 @pytest.mark.parametrize("codec", ["raw", "png", "jpeg"])
@@ -56,8 +58,8 @@ def test_reopen_appends_episodes(dataset: Path) -> None:
         eid = rec.begin_episode(EpisodeMeta(source="sim", iteration=2, tags=("dagger",)))
         assert eid == 2
         for i in range(4):
-            rec.append(timestamp=float(i), image=frame(i, 24, 32), state=np.zeros(6),
-                       command=0.0, controlled_by="pilot")
+            rec.append(Tick(timestamp=float(i), image=frame(i, 24, 32), state=np.zeros(6),
+                            command=0.0, controlled_by="pilot"))
         rec.end_episode()
     ds = FlightDataset(dataset)
     assert len(ds.episodes) == 3 and ds.episode(2).n_ticks == 4
@@ -80,8 +82,8 @@ def test_close_mid_episode_marks_incomplete(tmp_path: Path) -> None:
     root = tmp_path / "ds"
     with pytest.raises(RuntimeError), Recorder(root) as rec:
         rec.begin_episode(EpisodeMeta())
-        rec.append(timestamp=0.0, image=frame(0), state=np.zeros(6), command=0.0,
-                   controlled_by="agent")
+        rec.append(Tick(timestamp=0.0, image=frame(0), state=np.zeros(6), command=0.0,
+                        controlled_by="agent"))
         raise RuntimeError("simulator died")
     ds = FlightDataset(root)
     assert ds.episode(0).status == "incomplete" and not ds.episode(0).complete
@@ -91,25 +93,98 @@ def test_close_mid_episode_marks_incomplete(tmp_path: Path) -> None:
 def test_bad_calls(tmp_path: Path) -> None:
     root = tmp_path / "ds"
     with Recorder(root) as rec:
-        with pytest.raises(OrchardNavError, match="begin_episode"):
-            rec.append(timestamp=0.0, image=frame(0), state=np.zeros(6), command=0.0,
-                       controlled_by="agent")
-        rec.begin_episode(EpisodeMeta())
-        good = dict(timestamp=1.0, image=frame(0), state=np.zeros(6), command=0.0,
+        good = Tick(timestamp=1.0, image=frame(0), state=np.zeros(6), command=0.0,
                     controlled_by="agent")
-        for bad in ({"image": np.zeros((4, 4), np.uint8)}, {"state": np.zeros(5)},
-                    {"state": np.full(6, math.nan)}, {"command": math.inf},
-                    {"controlled_by": "robot"}):
-            with pytest.raises(OrchardNavError):
-                rec.append(**{**good, **bad})
-        rec.append(**good)
+        with pytest.raises(OrchardNavError, match="begin_episode"):
+            rec.append(good)
+        rec.begin_episode(EpisodeMeta())
+        for bad, match in (({"image": np.zeros((4, 4), np.uint8)}, "H, W, 3"),
+                           ({"image": frame(0).astype(np.float32)}, "uint8"),
+                           ({"image": EncodedFrame(b"", 0, 64, "jpeg")}, "px a side"),
+                           ({"state": np.zeros(5)}, "state"),
+                           ({"state": np.full(6, math.nan)}, "state"),
+                           ({"command": math.inf}, "command"),
+                           ({"timestamp": math.nan}, "timestamp"),
+                           ({"controlled_by": "robot"}, "controlled_by")):
+            with pytest.raises(OrchardNavError, match=match):
+                rec.append(good._replace(**bad))
+        with pytest.raises(OrchardNavError, match="must be a Tick"):
+            rec.append(tuple(good))  # type: ignore[arg-type]
+        with pytest.raises(OrchardNavError, match="no extra_columns"):
+            rec.append(good, extra={"heading": 1.0})
+        rec.append(good)
         with pytest.raises(OrchardNavError, match="non-decreasing"):
-            rec.append(**{**good, "timestamp": 0.5})
+            rec.append(good._replace(timestamp=0.5))
         with pytest.raises(OrchardNavError, match="another recorder"):
             Recorder(root)
         rec.end_episode()
     with pytest.raises(ValueError):
         EpisodeMeta(speed=-1.0)
+
+
+def test_encoded_frames_are_stored_as_is_in_the_episodes_codec(tmp_path: Path) -> None:
+    root = tmp_path / "ds"
+    png = codecs.encode(frame(1), "png")
+    with Recorder(root, codec="png") as rec:
+        rec.begin_episode(EpisodeMeta(), extra_columns=("heading",))
+        rec.append(Tick(timestamp=0.0, image=frame(0), state=np.zeros(6), command=0.0,
+                        controlled_by="pilot"))
+        rec.append(Tick(timestamp=0.1, image=EncodedFrame(png, 48, 64, "png"),
+                        state=np.zeros(6), command=0.2, controlled_by="agent",
+                        pilot_command=0.3, iteration=4),
+                   extra={"heading": 1.5})
+        rec.end_episode()
+    ds = FlightDataset(root)
+    row = ds.ticks().iloc[1]
+    assert row["controlled_by"] == "agent" and row["iteration"] == 4
+    assert row["pilot_command"] == pytest.approx(0.3) and row["heading"] == 1.5
+    start = int(row["frame_offset"])
+    assert (root / "frames" / "000000.bin").read_bytes()[start:] == png
+    np.testing.assert_array_equal(ds.image(0, 1), frame(1))
+
+
+def test_encoded_frame_of_another_codec_writes_nothing(tmp_path: Path) -> None:
+    root = tmp_path / "ds"
+    frames, journal = root / "frames" / "000000.bin", root / "journal" / "000000.bin"
+    good = Tick(timestamp=0.0, image=frame(0), state=np.zeros(6), command=0.0,
+                controlled_by="pilot")
+    with Recorder(root, codec="raw") as rec:
+        rec.begin_episode(EpisodeMeta())
+        rec.append(good)
+        sizes = frames.stat().st_size, journal.stat().st_size
+        jpeg = EncodedFrame(codecs.encode(frame(1), "jpeg"), 48, 64, "jpeg")
+        with pytest.raises(OrchardNavError, match="frame is 'jpeg', the episode is written "
+                                                  "as 'raw'"):
+            rec.append(good._replace(timestamp=1.0, image=jpeg))
+        assert (frames.stat().st_size, journal.stat().st_size) == sizes
+        assert rec.append(good._replace(timestamp=2.0, image=frame(2))) == 1
+        rec.end_episode()
+    ds = FlightDataset(root)
+    assert ds.episode(0).complete and ds.episode(0).n_ticks == 2
+    assert ds.ticks()["timestamp"].tolist() == [0.0, 2.0]
+    np.testing.assert_array_equal(ds.image(0, 1), frame(2))
+
+
+def test_wrong_image_shape_keeps_the_ticks_before_it(tmp_path: Path) -> None:
+    root = tmp_path / "ds"
+    with pytest.raises(OrchardNavError, match="H, W, 3"), Recorder(root) as rec:
+        rec.begin_episode(EpisodeMeta())
+        for i in range(3):
+            rec.append(Tick(timestamp=float(i), image=frame(i), state=np.zeros(6),
+                            command=0.0, controlled_by="agent"))
+        try:
+            rec.append(Tick(timestamp=3.0, image=np.zeros((48, 64), np.uint8),
+                            state=np.zeros(6), command=0.0, controlled_by="agent"))
+        finally:
+            # While the recorder is still open, a reader sees the three whole ticks.
+            live = FlightDataset(root)
+            assert live.episode(0).status == "recording" and live.episode(0).n_ticks == 3
+            assert live.image(0, 2).shape == (48, 64, 3)
+    ds = FlightDataset(root)
+    assert ds.episode(0).status == "incomplete" and ds.episode(0).n_ticks == 3
+    assert ds.ticks()["timestamp"].tolist() == [0.0, 1.0, 2.0]
+    for i in range(3):
+        assert np.abs(ds.image(0, i).astype(int) - frame(i)).mean() < 4  # jpeg
 
 
 def test_broken_datasets(tmp_path: Path, dataset: Path) -> None:

@@ -22,6 +22,7 @@ from orchardnav.data.torch import (
 )
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import STATE_FLIP_SIGN
+from orchardnav.tick import Tick
 
 
 def test_demonstrations_are_the_pilots(dataset: Path) -> None:
@@ -53,8 +54,8 @@ def test_image_frames_and_cache_rebuilt_on_change(dataset: Path) -> None:
     assert all(cache.is_fresh(e) for e in (0, 1))
     with Recorder(dataset) as rec:
         rec.begin_episode(EpisodeMeta())
-        rec.append(timestamp=0.0, image=frame(5), state=np.zeros(6), command=0.0,
-                   controlled_by="pilot")
+        rec.append(Tick(timestamp=0.0, image=frame(5), state=np.zeros(6), command=0.0,
+                        controlled_by="pilot"))
         rec.end_episode()
     ds = FlightDataset(dataset)
     cache = FrameCache(ds, size=16, progress=False)

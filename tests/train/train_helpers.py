@@ -14,6 +14,7 @@ from orchardnav.data.schema import EpisodeMeta
 from orchardnav.keys import AGENT, PILOT, STATE_DIM
 from orchardnav.models.policy import PolicyConfig
 from orchardnav.models.vae import VAEConfig
+from orchardnav.tick import Tick
 from orchardnav.train.policy import PolicyTrainConfig
 from orchardnav.train.trainer import TrainerConfig
 from orchardnav.train.vae import VAETrainConfig
@@ -45,8 +46,9 @@ def record(path, episodes: int = 4, ticks: int = 16, seed: int = 0) -> None:
                 state = rng.normal(0, 0.1, STATE_DIM).astype(np.float32)
                 state[5] = 1.8
                 who = AGENT if t % 4 == 3 else PILOT
-                rec.append(timestamp=t / 30, image=bar_frame(pos, rng), state=state,
-                           command=cmd, controlled_by=who, pilot_command=cmd, iteration=it)
+                rec.append(Tick(timestamp=t / 30, image=bar_frame(pos, rng), state=state,
+                                command=cmd, controlled_by=who, pilot_command=cmd,
+                                iteration=it))
             rec.end_episode()
 
 

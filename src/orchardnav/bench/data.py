@@ -19,6 +19,7 @@ from orchardnav.data.recorder import Recorder
 from orchardnav.data.schema import EpisodeMeta
 from orchardnav.data.torch import AugmentingCollate, Demonstrations
 from orchardnav.keys import AGENT, PILOT
+from orchardnav.tick import Tick
 
 
 def synthetic_frames(n: int, height: int, width: int, seed: int) -> np.ndarray:
@@ -51,8 +52,8 @@ def _record(root: Path, n_ticks: int, frames: np.ndarray, seed: int, episodes: i
                 by = PILOT if (i // 30) % 2 else AGENT
                 cmd = float(np.tanh(rng.normal()))
                 t0 = time.perf_counter()
-                rec.append(timestamp=i / 30.0, image=frames[i % len(frames)], state=state,
-                           command=cmd, controlled_by=by, pilot_command=cmd)
+                rec.append(Tick(timestamp=i / 30.0, image=frames[i % len(frames)],
+                                state=state, command=cmd, controlled_by=by, pilot_command=cmd))
                 times.append(time.perf_counter() - t0)
             rec.end_episode(extra={"outcome": "bench"})
     return times

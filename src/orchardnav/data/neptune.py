@@ -24,6 +24,7 @@ from orchardnav.data.staging import staged
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, PILOT, STATE_NAMES
 from orchardnav.progress import progress_bar
+from orchardnav.tick import EncodedFrame, Tick
 
 STATES_FILE = "states.csv"
 IMAGES_DIR = "color"
@@ -239,16 +240,18 @@ def _import_flight(
         # Theirs: control_cmd = -yaw_rate_setpoint / 45° (+ turns right); ours: + turns left.
         command = -float(row[col[COMMAND_COLUMN]])
         by = AGENT if agent[i] else PILOT
-        tick = dict(
-            timestamp=float(row[col[TIME_COLUMN]]),
-            state=row[state_idx].astype(np.float32),
-            command=command,
-            controlled_by=by,
-            pilot_command=command if by == PILOT else math.nan,
+        # The source file's bytes when they are already in the episode's codec.
+        frame = (EncodedFrame(data, image.shape[0], image.shape[1], fmt) if fmt == ep_codec
+                 else image)
+        rec.append(
+            Tick(
+                timestamp=float(row[col[TIME_COLUMN]]),
+                image=frame,
+                state=row[state_idx].astype(np.float32),
+                command=command,
+                controlled_by=by,
+                pilot_command=command if by == PILOT else math.nan,
+            ),
             extra={n: float(row[k]) for n, k in zip(extra_columns, extra_idx, strict=True)},
         )
-        if fmt == ep_codec:
-            rec.append_encoded(data, image.shape[0], image.shape[1], fmt, **tick)
-        else:
-            rec.append(image=image, **tick)
     rec.end_episode(extra={"imported_from": str(flight.absolute())})

@@ -13,7 +13,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from orchardnav.data import codec as codecs
-from orchardnav.data.recorder import episode_ids, read_journal, records_to_table
+from orchardnav.data.journal import read_journal, record_dtype, records_to_table
+from orchardnav.data.recorder import episode_ids
 from orchardnav.data.schema import (
     CODECS,
     CONTROLLERS,
@@ -29,7 +30,6 @@ from orchardnav.data.schema import (
     check_dataset_header,
     episode_name,
     read_json,
-    record_dtype,
 )
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import STATE_NAMES

@@ -23,81 +23,29 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from orchardnav.data import codec as codecs
+from orchardnav.data.journal import controller_code, read_journal, record_dtype, records_to_table
 from orchardnav.data.schema import (
     CODECS,
-    CONTROLLERS,
     DATASET_FILE,
     EPISODES_DIR,
     FRAMES_DIR,
     JOURNAL_DIR,
     LOCK_FILE,
     RESERVED_COLUMNS,
-    STATE_COLUMNS,
     STATUS_COMPLETE,
     STATUS_INCOMPLETE,
     STATUS_RECORDING,
     TICKS_DIR,
     EpisodeMeta,
     check_dataset_header,
-    controller_code,
     episode_name,
     new_dataset_header,
     read_json,
-    record_dtype,
     write_json_atomic,
 )
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import STATE_DIM
-
-
-def read_journal(
-    journal_path: Path, frames_path: Path, extra_columns: tuple[str, ...]
-) -> np.ndarray:
-    """Read the whole tick records of a journal whose frames are fully on disk.
-
-    A record cut by a crash, or one whose frame extends past the end of the frames file,
-    is dropped (with everything after it).
-
-    Returns:
-        Structured array (N,) of ``record_dtype(extra_columns)``.
-    """
-    dtype = record_dtype(extra_columns)
-    try:
-        raw = journal_path.read_bytes()
-    except FileNotFoundError:
-        return np.zeros(0, dtype=dtype)
-    n = len(raw) // dtype.itemsize
-    records = np.frombuffer(raw[: n * dtype.itemsize], dtype=dtype).copy()
-    frames_size = frames_path.stat().st_size if frames_path.exists() else 0
-    ends = records["frame_offset"].astype(np.int64) + records["frame_nbytes"].astype(np.int64)
-    bad = np.nonzero(ends > frames_size)[0]
-    if bad.size:
-        records = records[: bad[0]]
-    return records
-
-
-def records_to_table(
-    records: np.ndarray, episode_id: int, extra_columns: tuple[str, ...]
-) -> pa.Table:
-    """The per-tick Parquet table of an episode from its journal records."""
-    n = len(records)
-    cols: dict[str, pa.Array] = {
-        "episode": pa.array(np.full(n, episode_id, dtype=np.int32)),
-        "index": pa.array(np.arange(n, dtype=np.int32)),
-        "timestamp": pa.array(records["timestamp"].astype(np.float64)),
-    }
-    for j, name in enumerate(STATE_COLUMNS):
-        cols[name] = pa.array(records["state"][:, j].astype(np.float32))
-    cols["command"] = pa.array(records["command"].astype(np.float32))
-    names = np.asarray(CONTROLLERS, dtype=object)[records["controlled_by"].astype(np.int64)]
-    cols["controlled_by"] = pa.array(names.tolist(), type=pa.string()).dictionary_encode()
-    cols["pilot_command"] = pa.array(records["pilot_command"].astype(np.float32))
-    cols["iteration"] = pa.array(records["iteration"].astype(np.int32))
-    for name in ("frame_offset", "frame_nbytes", "frame_height", "frame_width"):
-        cols[name] = pa.array(records[name])
-    for name in extra_columns:
-        cols[name] = pa.array(records[name].astype(np.float64))
-    return pa.table(cols)
+from orchardnav.tick import EncodedFrame, Tick
 
 
 def write_ticks_table(table: pa.Table, path: Path) -> None:
@@ -200,8 +148,8 @@ class Recorder:
     Example:
         >>> with Recorder("runs/ds") as rec:  # doctest: +SKIP
         ...     rec.begin_episode(EpisodeMeta(source="sim", preset="mixed"))
-        ...     rec.append(timestamp=0.0, image=img, state=s, command=0.1,
-        ...                controlled_by="agent")
+        ...     rec.append(Tick(timestamp=0.0, image=img, state=s, command=0.1,
+        ...                     controlled_by="agent"))
         ...     rec.end_episode(extra={"outcome": "end_of_row"})
     """
 
@@ -348,100 +296,71 @@ class Recorder:
         self._next_id += 1
         return eid
 
-    def append(
-        self,
-        timestamp: float,
-        image: np.ndarray,
-        state: np.ndarray,
-        command: float,
-        controlled_by: str,
-        pilot_command: float = math.nan,
-        iteration: int | None = None,
-        extra: dict[str, float] | None = None,
-    ) -> int:
+    def append(self, tick: Tick, extra: dict[str, float] | None = None) -> int:
         """Record one tick.
 
+        An array frame is encoded with the episode's codec; an `EncodedFrame` is stored as it
+        is and must be in the episode's codec. A tick that is refused writes nothing.
+
         Args:
-            timestamp: time of the camera frame, s (any epoch; non-decreasing).
-            image: camera frame, uint8 (H, W, 3) RGB.
-            state: policy state (6,) as ``STATE_NAMES`` (rad, m/s, rad/s, m), finite.
-            command: the command that flew, normalised yaw rate in [-1, 1] (+ turns left).
-            controlled_by: ``"agent"`` or ``"pilot"``.
-            pilot_command: the pilot's command when known, else NaN.
-            iteration: imitation iteration; defaults to the episode's.
+            tick: the tick (`orchardnav.tick.Tick`): a finite timestamp, not before the
+                previous tick's; a finite state (6,); a finite command; ``controlled_by``
+                ``"agent"`` or ``"pilot"``; ``iteration`` None for the episode's.
             extra: values of the episode's ``extra_columns`` (missing ones are NaN).
 
         Returns:
             The tick's index in the episode.
         """
-        image = codecs.check_frame(image)
         if self._episode is None:
             raise OrchardNavError("no open episode; call begin_episode() first")
-        data = codecs.encode(image, self._episode_codec, self.jpeg_quality)
-        return self._append(data, image.shape[0], image.shape[1], timestamp, state, command,
-                            controlled_by, pilot_command, iteration, extra)
+        if not isinstance(tick, Tick):
+            raise OrchardNavError(f"tick must be a Tick, got {type(tick).__name__}")
+        if isinstance(tick.image, EncodedFrame):
+            frame = tick.image
+            if frame.codec != self._episode_codec:
+                raise OrchardNavError(
+                    f"frame is {frame.codec!r}, the episode is written as "
+                    f"{self._episode_codec!r}"
+                )
+            height, width = int(frame.height), int(frame.width)
+            if not (1 <= height <= 65535 and 1 <= width <= 65535):
+                raise OrchardNavError(f"frame must be 1..65535 px a side, got {height}×{width}")
+            data = bytes(frame.data)
+        else:
+            image = codecs.check_frame(tick.image)
+            height, width = image.shape[0], image.shape[1]
+            data = codecs.encode(image, self._episode_codec, self.jpeg_quality)
+        self._fill_record(tick, extra, len(data), height, width)
+        # Frame first, record second: a record on disk always has its whole frame before it.
+        _write_all(self._frames_fd, data)
+        _write_all(self._journal_fd, self._record.tobytes())
+        self._offset += len(data)
+        self._last_t = float(tick.timestamp)
+        self._n += 1
+        if self.fsync_interval_s is not None:
+            now = time.monotonic()
+            if now - self._last_sync >= self.fsync_interval_s:
+                os.fsync(self._frames_fd)
+                os.fsync(self._journal_fd)
+                self._last_sync = now
+        return self._n - 1
 
-    def append_encoded(
+    def _fill_record(
         self,
-        data: bytes,
-        height: int,
-        width: int,
-        codec: str,
-        timestamp: float,
-        state: np.ndarray,
-        command: float,
-        controlled_by: str,
-        pilot_command: float = math.nan,
-        iteration: int | None = None,
-        extra: dict[str, float] | None = None,
-    ) -> int:
-        """Record a tick whose frame is already encoded (importers keep source files as-is).
-
-        Args:
-            data: the encoded frame; it must decode to RGB8 (height, width, 3).
-            height: frame height, px.
-            width: frame width, px.
-            codec: the frame's codec; must be the episode's.
-            timestamp: see ``append`` for this and the remaining arguments.
-            state: see ``append``.
-            command: see ``append``.
-            controlled_by: see ``append``.
-            pilot_command: see ``append``.
-            iteration: see ``append``.
-            extra: see ``append``.
-
-        Returns:
-            The tick's index in the episode.
-        """
-        if self._episode is None:
-            raise OrchardNavError("no open episode; call begin_episode() first")
-        if codec != self._episode_codec:
-            raise OrchardNavError(
-                f"frame is {codec!r}, the episode is written as {self._episode_codec!r}"
-            )
-        return self._append(bytes(data), height, width, timestamp, state, command,
-                            controlled_by, pilot_command, iteration, extra)
-
-    def _append(
-        self,
-        data: bytes,
-        height: int,
-        width: int,
-        timestamp: float,
-        state: np.ndarray,
-        command: float,
-        controlled_by: str,
-        pilot_command: float,
-        iteration: int | None,
+        tick: Tick,
         extra: dict[str, float] | None,
-    ) -> int:
-        state = np.asarray(state, dtype=np.float32)
+        frame_nbytes: int,
+        height: int,
+        width: int,
+    ) -> None:
+        """Check a tick and put it in the journal record buffer; writes nothing to disk."""
+        state = np.asarray(tick.state, dtype=np.float32)
         if state.shape != (STATE_DIM,) or not np.all(np.isfinite(state)):
             raise OrchardNavError(f"state must be {STATE_DIM} finite values, got {state!r}")
-        command = float(command)
+        command = float(tick.command)
         if not math.isfinite(command):
             raise OrchardNavError(f"command must be finite, got {command!r}")
-        timestamp = float(timestamp)
+        timestamp = float(tick.timestamp)
         if not math.isfinite(timestamp) or timestamp < self._last_t:
             raise OrchardNavError(
                 f"timestamp must be finite and non-decreasing, got {timestamp!r} after "
@@ -451,11 +370,11 @@ class Recorder:
         r["timestamp"] = timestamp
         r["state"] = state
         r["command"] = command
-        r["controlled_by"] = controller_code(controlled_by)
-        r["pilot_command"] = pilot_command
-        r["iteration"] = self._meta.iteration if iteration is None else int(iteration)
+        r["controlled_by"] = controller_code(tick.controlled_by)
+        r["pilot_command"] = tick.pilot_command
+        r["iteration"] = self._meta.iteration if tick.iteration is None else int(tick.iteration)
         r["frame_offset"] = self._offset
-        r["frame_nbytes"] = len(data)
+        r["frame_nbytes"] = frame_nbytes
         r["frame_height"], r["frame_width"] = height, width
         if self._extra_columns:
             extra = extra or {}
@@ -466,19 +385,6 @@ class Recorder:
                 r[name] = extra.get(name, math.nan)
         elif extra:
             raise OrchardNavError(f"extra given but the episode has no extra_columns: {extra}")
-        # Frame first, record second: a record on disk always has its whole frame before it.
-        _write_all(self._frames_fd, data)
-        _write_all(self._journal_fd, r.tobytes())
-        self._offset += len(data)
-        self._last_t = timestamp
-        self._n += 1
-        if self.fsync_interval_s is not None:
-            now = time.monotonic()
-            if now - self._last_sync >= self.fsync_interval_s:
-                os.fsync(self._frames_fd)
-                os.fsync(self._journal_fd)
-                self._last_sync = now
-        return self._n - 1
 
     def end_episode(self, extra: dict[str, Any] | None = None) -> int:
         """Close the open episode: write its tick table, mark it complete.

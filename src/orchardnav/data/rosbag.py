@@ -28,6 +28,7 @@ from orchardnav.data.staging import staged
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, MAX_YAW_RATE_DEG, PILOT
 from orchardnav.progress import progress_bar
+from orchardnav.tick import EncodedFrame, Tick
 
 RCIN_MSG = """\
 std_msgs/Header header
@@ -341,13 +342,13 @@ def _read_bag(
         if not began:
             rec.begin_episode(meta, codec=codec or fmt or "jpeg")
             began = True
-        tick = dict(timestamp=t, state=np.array([roll, pitch, vx, vy, wz, z], np.float32),
-                    command=command, controlled_by=by,
-                    pilot_command=command if by == PILOT else math.nan)
-        if fmt and fmt == rec.episode_codec:
-            rec.append_encoded(data, image.shape[0], image.shape[1], fmt, **tick)
-        else:
-            rec.append(image=image, **tick)
+        # The message's compressed bytes when they are already in the episode's codec.
+        frame = (EncodedFrame(data, image.shape[0], image.shape[1], fmt)
+                 if fmt and fmt == rec.episode_codec else image)
+        rec.append(Tick(timestamp=t, image=frame,
+                        state=np.array([roll, pitch, vx, vy, wz, z], np.float32),
+                        command=command, controlled_by=by,
+                        pilot_command=command if by == PILOT else math.nan))
         last_t = t
     if not began:
         raise OrchardNavError(

@@ -1,4 +1,4 @@
-"""The flight dataset's on-disk schema: layout, version, tick records, episode metadata.
+"""The flight dataset's on-disk schema: layout, version, columns, episode metadata.
 
 A dataset is one directory (see ``docs/dataset-format.md``)::
 
@@ -8,6 +8,8 @@ A dataset is one directory (see ``docs/dataset-format.md``)::
     frames/000007.bin          one episode's camera frames, encoded, concatenated
     journal/000007.bin         fixed-size tick records of an episode still being written
     cache/                     resized frames for training (derived; safe to delete)
+
+The journal's record format is in ``data.journal``.
 """
 
 from __future__ import annotations
@@ -19,8 +21,6 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, PILOT, STATE_NAMES
@@ -45,33 +45,14 @@ STATUS_INCOMPLETE = "incomplete"
 """Episode status after recovery: the recorder stopped before ``end_episode``."""
 
 CONTROLLERS: tuple[str, ...] = (AGENT, PILOT)
-"""``controlled_by`` values; the journal stores the index into this tuple."""
+"""``controlled_by`` values; the journal stores the index into this tuple
+(``journal.controller_code``)."""
 
 CODECS: tuple[str, ...] = ("jpeg", "png", "raw")
 """Frame codecs: ``jpeg`` (lossy, ~2 ms a 640×480 frame, ~10× smaller), ``png`` (lossless,
 slow to write), ``raw`` (uncompressed uint8 H×W×3, memory-mappable)."""
 
 STATE_COLUMNS: tuple[str, ...] = STATE_NAMES
-
-BASE_RECORD_FIELDS: list[tuple[str, Any]] = [
-    ("timestamp", "<f8"),
-    ("state", "<f4", (len(STATE_NAMES),)),
-    ("command", "<f4"),
-    ("controlled_by", "u1"),
-    ("pilot_command", "<f4"),
-    ("iteration", "<i4"),
-    ("frame_offset", "<u8"),
-    ("frame_nbytes", "<u4"),
-    ("frame_height", "<u2"),
-    ("frame_width", "<u2"),
-]
-"""Journal record of one tick, little-endian, packed; extra float64 columns follow."""
-
-
-def record_dtype(extra_columns: tuple[str, ...] = ()) -> np.dtype:
-    """The journal's record dtype for an episode with ``extra_columns`` (float64 each)."""
-    return np.dtype(BASE_RECORD_FIELDS + [(name, "<f8") for name in extra_columns])
-
 
 RESERVED_COLUMNS: frozenset[str] = frozenset(
     {"episode", "index", "timestamp", "command", "controlled_by", "pilot_command", "iteration",
@@ -222,13 +203,3 @@ def check_dataset_header(root: Path) -> dict[str, Any]:
             f"{path}: format version {version!r}; this reader reads versions 1..{FORMAT_VERSION}"
         )
     return header
-
-
-def controller_code(controlled_by: str) -> int:
-    """Index of ``controlled_by`` in ``CONTROLLERS``; anything else is an error."""
-    try:
-        return CONTROLLERS.index(controlled_by)
-    except ValueError:
-        raise OrchardNavError(
-            f"controlled_by must be one of {CONTROLLERS}, got {controlled_by!r}"
-        ) from None
