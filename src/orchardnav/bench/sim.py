@@ -10,6 +10,7 @@ import numpy as np
 
 from orchardnav.pilot.shared_control import SimulatedPilot
 from orchardnav.sim import OrchardSim, SimConfig
+from orchardnav.sim.gl import selected as gl_selected
 from orchardnav.world import make_orchard
 
 
@@ -29,7 +30,7 @@ def bench_sim(preset: str = "mixed", ticks: int = 600, ticks_large: int = 200, s
 
     Returns:
         ``frames_per_s``, ``realtime_factor`` (at the control rate), ``frames_per_s_640x480``,
-        the mean number of tree geoms drawn per frame, and the machine.
+        the mean number of tree geoms drawn per frame, the machine and MuJoCo's GL backend.
     """
     spec = make_orchard(preset=preset, seed=seed)
     cfg = SimConfig()
@@ -54,4 +55,5 @@ def bench_sim(preset: str = "mixed", ticks: int = 600, ticks_large: int = 200, s
         "ctrl_hz": cfg.ctrl_hz,
         "physics_hz": cfg.physics_hz,
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "gl_backend": gl_selected().backend,
     }
