@@ -1,7 +1,5 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
-export MUJOCO_GL ?= egl
-export PYOPENGL_PLATFORM ?= egl
 
 .PHONY: setup demo test test-slow lint bench
 
@@ -19,6 +17,7 @@ test-slow: setup
 
 lint: setup
 	$(VENV)/bin/ruff check src tests
+	$(VENV)/bin/lint-imports --no-cache
 
 bench: setup
 	$(VENV)/bin/orchardnav bench sim --json
