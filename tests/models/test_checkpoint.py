@@ -11,7 +11,6 @@ from orchardnav.models.checkpoint import (
     Provenance,
     RunConfig,
     git_commit,
-    load_model,
     load_weights,
     read_provenance,
     read_run_config,
@@ -21,6 +20,7 @@ from orchardnav.models.checkpoint import (
     write_run_config,
 )
 from orchardnav.models.policy import LatentPolicy, PolicyConfig
+from orchardnav.models.registry import load_model
 
 torch.set_num_threads(1)
 

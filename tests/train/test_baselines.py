@@ -21,15 +21,12 @@ from orchardnav.models.checkpoint import read_provenance, read_run_config
 from orchardnav.models.dronet import DroNetConfig, DroNetController, SteeringMap
 from orchardnav.models.features import Ross2013FeatureConfig, frame_features
 from orchardnav.models.keras_dronet import WEIGHTS_ENV, load_keras_dronet
-from orchardnav.models.registry import load_controller
+from orchardnav.models.registry import BASELINES, load_controller
 from orchardnav.models.ross2013 import Ross2013Config, Ross2013Controller
-from orchardnav.train.baselines import (
-    DroNetTrainConfig,
-    PretrainedDroNetTrainConfig,
-    Ross2013TrainConfig,
-    demonstration_features,
-    train_baseline,
-)
+from orchardnav.train import config_type, default_config, train_baseline
+from orchardnav.train.dronet import DroNetTrainConfig, PretrainedDroNetTrainConfig
+from orchardnav.train.registry import TRAINING
+from orchardnav.train.ross2013 import Ross2013TrainConfig, demonstration_features
 
 torch.set_num_threads(1)
 
@@ -64,6 +61,20 @@ def _ross_cfg(**kw) -> Ross2013TrainConfig:
     )
     base.update(kw)
     return Ross2013TrainConfig(**base)
+
+
+def test_every_registered_baseline_has_a_training_and_no_other() -> None:
+    assert set(TRAINING) == set(BASELINES)
+    for name in BASELINES:
+        assert isinstance(default_config(name), config_type(name))
+
+
+def test_default_config_overrides_fields_and_refuses_bad_ones() -> None:
+    assert default_config("ross2013", cv_folds=3).cv_folds == 3
+    with pytest.raises(OrchardNavError, match="ross2013: .*cv_folds"):
+        default_config("ross2013", cv_folds=1)
+    with pytest.raises(OrchardNavError, match="dronet: "):
+        default_config("dronet", no_such_field=1)
 
 
 def test_ross2013_flow_uses_the_previous_tick_whoever_flew_it(tiny_dataset) -> None:
@@ -171,9 +182,8 @@ def test_cli_trains_each_baseline_with_generated_flags(tiny_dataset, tmp_path) -
     from orchardnav.cli.flags import flags_of
     from orchardnav.cli.main import app
     from orchardnav.cli.train import style_of
-    from orchardnav.train.baselines import config_type
 
-    for name in ("ross2013", "dronet", "dronet-pretrained"):
+    for name in BASELINES:
         assert all(f.help for f in flags_of(config_type(name), style_of(config_type(name)))), name
     runner = CliRunner()
     common = ["--data", str(tiny_dataset), "--val-fraction", "0.25", "--no-progress"]
@@ -235,7 +245,7 @@ def closed_loop_runs(tmp_path_factory):
     its trainer (a 128 px ResNet-8 trains too slowly on a 2-core CPU for a test)."""
 
     from orchardnav.data.reader import FlightDataset
-    from orchardnav.train.dagger import DATASET_DIR, aggregate, quick_profile, roll_out
+    from orchardnav.imitation import DATASET_DIR, aggregate, quick_profile, roll_out
 
     workdir = tmp_path_factory.mktemp("baselines_closed_loop")
     profile = dataclasses.replace(quick_profile(), iterations=0)

@@ -10,7 +10,8 @@ from train_helpers import bar_frame, tiny_policy_cfg
 from orchardnav.controller import Controller
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE, OBS_STATE
-from orchardnav.models.checkpoint import load_model, read_provenance, read_run_config
+from orchardnav.models.checkpoint import read_provenance, read_run_config
+from orchardnav.models.registry import load_model
 from orchardnav.models.vae_controller import VAEController
 from orchardnav.train import load_controller, train_policy
 from orchardnav.train.policy import PolicyTrainConfig

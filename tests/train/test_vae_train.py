@@ -7,7 +7,8 @@ import torch
 from train_helpers import tiny_vae_cfg
 
 from orchardnav.errors import OrchardNavError
-from orchardnav.models.checkpoint import load_model, read_provenance, read_run_config
+from orchardnav.models.checkpoint import read_provenance, read_run_config
+from orchardnav.models.registry import load_model
 from orchardnav.models.vae import VAE
 from orchardnav.train.vae import VAETrainConfig, train_vae
 

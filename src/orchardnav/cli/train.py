@@ -1,10 +1,12 @@
 """`orchardnav train …`: fit the VAE, the latent policy and the baselines.
 
-The options are generated from the config dataclasses (`VAETrainConfig`, `PolicyTrainConfig`),
-help text from their field docstrings, so a flag and a config key never disagree: every scalar
-field is a flag (``trainer.batch_size`` → ``--batch-size``, ``model.image_size`` →
-``--image-size``, ``augment.flip_p`` → ``--augment-flip-p``); tuples (layer sizes) are set with
-``--config FILE.yaml``, which flags then override.
+The options are generated from the config dataclasses (`VAETrainConfig`, `PolicyTrainConfig`,
+each baseline's `orchardnav.train.config_type`), help text from their field docstrings, so a
+flag and a config key never disagree: every scalar field is a flag (``trainer.batch_size`` →
+``--batch-size``, ``model.image_size`` → ``--image-size``, ``augment.flip_p`` →
+``--augment-flip-p``); tuples (layer sizes) are set with ``--config FILE.yaml``, which flags
+then override. The baselines' sub-commands and their help come from the model registry's
+table (`orchardnav.models.registry.BASELINES`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,15 @@ from typing import Any
 import typer
 
 from orchardnav.cli.flags import FlagStyle, build_config, command_with_flags, param
+from orchardnav.models.registry import BASELINES, controller_help
+from orchardnav.train import (
+    PolicyTrainConfig,
+    VAETrainConfig,
+    config_type,
+    train_baseline,
+    train_policy,
+    train_vae,
+)
 
 app = typer.Typer(help="Fit the VAE, the latent policy and the baselines.", no_args_is_help=True)
 
@@ -79,34 +90,24 @@ def _episodes(text: str | None) -> list[int] | None:
 
 
 def _run_vae(cfg: Any, kw: dict[str, Any]) -> None:
-    from orchardnav.train.vae import train_vae
-
     out = train_vae(kw["data"], kw["out"], cfg, episodes=_episodes(kw["episodes"]),
                     resume=kw["resume"])
     typer.echo(f"VAE run: {out}")
 
 
 def _run_policy(cfg: Any, kw: dict[str, Any]) -> None:
-    from orchardnav.train.policy import train_policy
-
     out = train_policy(kw["vae"], kw["data"], kw["out"], cfg, max_iteration=kw["max_iteration"],
                        episodes=_episodes(kw["episodes"]), resume=kw["resume"])
     typer.echo(f"policy run: {out}  (load with orchardnav.train.load_controller)")
 
 
 def _run_baseline(name: str, cfg: Any, kw: dict[str, Any]) -> None:
-    from orchardnav.train.baselines import train_baseline
-
     out = train_baseline(name, kw["data"], kw["out"], cfg, max_iteration=kw["max_iteration"],
                          episodes=_episodes(kw["episodes"]), resume=kw["resume"])
     typer.echo(f"{name} run: {out}  (load with orchardnav.train.load_controller)")
 
 
 def _register() -> None:
-    from orchardnav.train.baselines import BASELINE_HELP, BASELINES, config_type
-    from orchardnav.train.policy import PolicyTrainConfig
-    from orchardnav.train.vae import VAETrainConfig
-
     app.command("vae")(_command(
         VAETrainConfig, [_DATA, _OUT, _RESUME, _CONFIG, _EPISODES], _run_vae,
         "Fit the VAE on every frame of --data (paper defaults: β = 3, Adam 5e-5, batch 128).",
@@ -125,7 +126,7 @@ def _register() -> None:
     for name in BASELINES:
         baseline.command(name)(_command(
             config_type(name), [data, _OUT, max_it, _RESUME, _CONFIG, _EPISODES],
-            functools.partial(_run_baseline, name), BASELINE_HELP[name],
+            functools.partial(_run_baseline, name), controller_help(name),
         ))
     app.add_typer(baseline, name="baseline")
 

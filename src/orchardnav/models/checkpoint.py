@@ -12,6 +12,9 @@ A run folder (``orchardnav train …`` writes one)::
 
 Every safetensors file carries the model name in its metadata, so weights of one architecture
 are never loaded into another, and a truncated or foreign file fails with an `OrchardNavError`.
+
+This module knows the file formats only, never which class a model name is: building a run's
+model from its folder is `orchardnav.models.registry.load_model`.
 """
 
 from __future__ import annotations
@@ -224,24 +227,6 @@ def read_provenance(run_dir: str | Path) -> Provenance:
     except yaml.YAMLError as exc:
         raise OrchardNavError(f"{path}: not valid YAML ({exc})") from exc
     return from_dict(Provenance, data)
-
-
-def build_model(cfg: RunConfig) -> Any:
-    """A fresh model of the run's architecture and sizes."""
-    from orchardnav.models import registry
-
-    spec = registry.get_model(cfg.model)
-    model_cfg = from_dict(spec.config_cls, cfg.model_config)
-    return spec.factory(model_cfg)
-
-
-def load_model(run_dir: str | Path, model: str | None = None, device: str = "cpu") -> Any:
-    """The run's best weights in a module of its architecture, in eval mode on ``device``."""
-    run_dir = Path(run_dir)
-    cfg = read_run_config(run_dir, model)
-    module = build_model(cfg)
-    load_weights(module, run_dir / WEIGHTS_FILE, cfg.model)
-    return module.to(device).eval()
 
 
 def config_of(cls: type, cfg: RunConfig) -> Any:

@@ -35,9 +35,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from orchardnav.config import from_dict
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE
-from orchardnav.models import registry
+from orchardnav.models.checkpoint import WEIGHTS_FILE, config_of, load_weights, read_run_config
 
 NAME = "dronet"
 """Registry name of the retrained ResNet-8 (128×128 RGB, tanh yaw-rate output)."""
@@ -341,30 +342,12 @@ class DroNetController:
 
 def load_dronet_controller(run_dir: str | Path, device: str = "cpu") -> DroNetController:
     """The controller of an ``orchardnav train baseline dronet|dronet-pretrained`` run."""
-    from orchardnav.config import from_dict
-    from orchardnav.models.checkpoint import load_model, read_run_config
-
     run = read_run_config(run_dir)
     if run.model not in (NAME, PRETRAINED_NAME):
         raise OrchardNavError(f"{run_dir}: a {run.model!r} run, expected a DroNet run")
-    model = load_model(run_dir, model=run.model, device=device)
-    if not isinstance(model, DroNet):
-        raise OrchardNavError(f"{run_dir}: expected a DroNet, got {type(model).__name__}")
+    cfg_cls = PretrainedDroNetConfig if run.model == PRETRAINED_NAME else DroNetConfig
+    model = DroNet(config_of(cfg_cls, run))
+    load_weights(model, Path(run_dir) / WEIGHTS_FILE, run.model)
     steering = from_dict(SteeringMap, run.extra.get("steering", {}))
-    return DroNetController(model, steering, frame_size=int(run.extra.get("frame_size", 128)))
-
-
-registry.register_model(
-    NAME,
-    DroNetConfig,
-    DroNet,
-    load_controller=load_dronet_controller,
-    description="baseline2: DroNet ResNet-8 retrained on 128×128 RGB with a tanh yaw-rate output",
-)
-registry.register_model(
-    PRETRAINED_NAME,
-    PretrainedDroNetConfig,
-    DroNet,
-    load_controller=load_dronet_controller,
-    description="baseline2 (pre-trained): the original DroNet Keras weights, 200×200 grayscale",
-)
+    frame_size = int(run.extra.get("frame_size", 128))
+    return DroNetController(model.to(device), steering, frame_size=frame_size)

@@ -23,8 +23,8 @@ vertical line (x = const) peaks at θ = 0 and a horizontal one at θ = π/2. The
 structure-tensor orientation is the dominant *gradient* direction in (-π/2, π/2]: a vertical
 edge (a horizontal gradient) has orientation 0.
 
-Everything is vectorised over the windows so one frame takes a few milliseconds on one core
-(the controller runs it every tick of the 30 Hz loop).
+Everything is vectorised over the windows, because the controller runs it every tick of the
+30 Hz loop (its speed per frame is measured in ``docs/baselines.md``).
 """
 
 from __future__ import annotations
@@ -74,19 +74,14 @@ class Ross2013FeatureConfig:
     """How the Ross et al. (2013) features are computed.
 
     The optical flow is off by default because it lets the regression copy its own turn instead
-    of reading the row. Between two frames the drone's yaw ω shifts the whole image sideways by
-    about f·ω·dt (≈ 3 px per rad/s on the 128 px frame: 70° field of view, 30 Hz), so on the
-    pilot's demonstrations the flow measures the current yaw rate (the frame's mean x flow
-    correlates 0.96 with it), and the yaw rate is the last command, lagged by the rate loop and
-    smoothed by the pilot's sticks. On the quick profile's demonstrations the flow statistics
-    alone predict the command with a cross-validated R² of 0.96 (the other features alone: ≈ 0),
-    and flown alone the regression on all the features went less far than a constant zero
-    command (9.5 m against 12.3 m; without the flow: 14.7 m, `docs/baselines.md`). Taking the
-    drone's rotation out of the flow (the frame's mean flow, a least-squares fit of the rigid
-    rotation field, or the field predicted from the measured yaw rate as the Lucas–Kanade
-    starting point) still left the yaw rate predictable from the residual statistics with an R²
-    of about 0.9: the flow of textureless and edge-only regions depends on the rotation in ways
-    a rigid-rotation model does not undo.
+    of reading the row. Between two frames the drone's yaw rate ω shifts the whole image
+    sideways by about f·ω·dt px, so on the pilot's demonstrations the flow measures the current
+    yaw rate, and the yaw rate is the last command, lagged by the rate loop and smoothed by the
+    pilot's sticks. Taking the rigid rotation out of the flow does not remove the shortcut: the
+    flow of textureless and edge-only regions depends on the rotation in ways a rigid-rotation
+    model does not undo. The measurements behind this (how well the flow predicts the command
+    and the yaw rate, and how far the regression flew with and without it) are in
+    ``docs/baselines.md`` ("ross2013: features + ridge" and "Closed-loop check").
     """
 
     image_size: int = 128

@@ -13,7 +13,6 @@ import torch
 from torch import nn
 
 from orchardnav.keys import STATE_DIM, STATE_FLIP_SIGN, STATE_NAMES
-from orchardnav.models import registry
 
 
 @dataclass(frozen=True)
@@ -102,7 +101,3 @@ def policy_loss(pred: torch.Tensor, command: torch.Tensor) -> dict[str, torch.Te
     mse = torch.mean((pred.float() - command.float()) ** 2)
     return {"loss": mse, "mse": mse}
 
-
-registry.register_model(
-    "latent_policy", PolicyConfig, LatentPolicy, description="MLP on VAE latent + state"
-)

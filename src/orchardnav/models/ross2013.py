@@ -22,7 +22,7 @@ from torch import nn
 
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE
-from orchardnav.models import registry
+from orchardnav.models.checkpoint import WEIGHTS_FILE, config_of, load_weights, read_run_config
 from orchardnav.models.features import Ross2013FeatureConfig, frame_features
 
 log = logging.getLogger(__name__)
@@ -216,19 +216,12 @@ class Ross2013Controller:
 
 
 def load_ross2013_controller(run_dir: str | Path, device: str = "cpu") -> Ross2013Controller:
-    """The controller of an ``orchardnav train baseline ross2013`` run (runs on the CPU)."""
-    from orchardnav.models.checkpoint import load_model
+    """The controller of an ``orchardnav train baseline ross2013`` run (runs on the CPU).
 
-    model = load_model(run_dir, model=NAME, device="cpu")
-    if not isinstance(model, Ross2013Model):
-        raise OrchardNavError(f"{run_dir}: expected a Ross2013Model, got {type(model).__name__}")
+    ``device`` is accepted for the loaders' common signature and ignored: the features are
+    numpy.
+    """
+    run = read_run_config(run_dir, model=NAME)
+    model = Ross2013Model(config_of(Ross2013Config, run))
+    load_weights(model, Path(run_dir) / WEIGHTS_FILE, NAME)
     return Ross2013Controller(model)
-
-
-registry.register_model(
-    NAME,
-    Ross2013Config,
-    Ross2013Model,
-    load_controller=load_ross2013_controller,
-    description="baseline1: Ross et al. 2013 visual features + ridge regression",
-)

@@ -16,8 +16,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from orchardnav.models import registry
-
 N_STAGES = 5
 """Stride-2 stages in the encoder and the decoder: the image side must divide by 2**5 = 32."""
 
@@ -182,5 +180,3 @@ def resize_images(images: torch.Tensor, size: int) -> torch.Tensor:
         return images
     return F.interpolate(images, size=(size, size), mode="bilinear", antialias=True)
 
-
-registry.register_model("vae", VAEConfig, VAE, description="β-VAE image encoder/decoder")

@@ -16,11 +16,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE, OBS_STATE
-from orchardnav.models import registry
+from orchardnav.models.checkpoint import WEIGHTS_FILE, config_of, load_weights, read_run_config
 from orchardnav.models.policy import LatentPolicy, PolicyConfig
 from orchardnav.models.vae import VAE, Encoder, VAEConfig, to_model_range
+
+NAME = "vae_controller"
+"""Model name of a policy run (``orchardnav.models.registry``)."""
 
 
 @dataclass(frozen=True)
@@ -98,18 +100,7 @@ class VAEController(nn.Module):
 
 def load_vae_controller(run_dir: str | Path, device: str = "cpu") -> VAEController:
     """The controller of a ``orchardnav train policy`` run, in eval mode on ``device``."""
-    from orchardnav.models.checkpoint import load_model
-
-    ctrl = load_model(run_dir, model="vae_controller", device=device)
-    if not isinstance(ctrl, VAEController):
-        raise OrchardNavError(f"{run_dir}: expected a VAEController, got {type(ctrl).__name__}")
-    return ctrl
-
-
-registry.register_model(
-    "vae_controller",
-    VAEControllerConfig,
-    VAEController,
-    load_controller=load_vae_controller,
-    description="VAE encoder (μ) + latent policy: the paper's controller",
-)
+    run = read_run_config(run_dir, model=NAME)
+    ctrl = VAEController(config_of(VAEControllerConfig, run))
+    load_weights(ctrl, Path(run_dir) / WEIGHTS_FILE, NAME)
+    return ctrl.to(device).eval()

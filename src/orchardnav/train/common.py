@@ -1,4 +1,5 @@
-"""Shared set-up of a training run: the dataset, the episode split, the run folder, resume."""
+"""Shared set-up of a training run: the dataset, the episode split, the demonstrations, the run
+folder, resume."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from typing import Any
 
 from orchardnav.config import from_dict, to_dict
 from orchardnav.errors import OrchardNavError
+from orchardnav.keys import AGENT, PILOT
 from orchardnav.models.checkpoint import (
     CONFIG_FILE,
     RESUME_FILE,
@@ -26,6 +28,13 @@ log = logging.getLogger(__name__)
 
 HARDWARE_FIELDS = ("device", "amp", "num_workers", "progress")
 """TrainerConfig fields a resumed run may change (it may resume on another machine)."""
+ALL = "all"
+"""``controlled_by`` value that takes every tick, whoever flew it."""
+SELECTIONS: tuple[str, ...] = (PILOT, AGENT, ALL)
+"""``controlled_by`` values: the ticks a controller learns from."""
+LABELS: tuple[str, ...] = ("command", "pilot_command")
+"""Target columns: ``pilot_command`` (the pilot's own, also where a demonstration was
+perturbed) or ``command`` (what flew)."""
 
 
 def open_dataset(data: Any) -> Any:
@@ -42,6 +51,51 @@ def split(ds: Any, val_fraction: float, seed: int, episodes: Any = None) -> tupl
     from orchardnav.data.torch import split_episodes
 
     return split_episodes(ds, val_fraction=val_fraction, seed=seed, episodes=episodes)
+
+
+def check_selection(controlled_by: str, label: str) -> None:
+    """Refuse a ``controlled_by`` outside `SELECTIONS` or a ``label`` outside `LABELS`."""
+    if controlled_by not in SELECTIONS:
+        raise ValueError(f"controlled_by must be 'pilot', 'agent' or 'all', got {controlled_by!r}")
+    if label not in LABELS:
+        raise ValueError(f"label must be one of {LABELS}, got {label!r}")
+
+
+def load_demonstrations(
+    ds: Any,
+    ids: list[int],
+    controlled_by: str,
+    label: str,
+    size: int,
+    max_iteration: int | None = None,
+    cache_dir: str | Path | None = None,
+    progress: bool = False,
+) -> Any:
+    """The `Demonstrations` (frame, state, command) of episodes ``ids`` of ``ds``.
+
+    Args:
+        ds: a `FlightDataset`.
+        ids: episode ids to read.
+        controlled_by: ticks to keep, one of `SELECTIONS` (``all``: every tick).
+        label: the target column, one of `LABELS`.
+        size: side of the frames, px (resized into the dataset's frame cache).
+        max_iteration: keep ticks of imitation iterations ≤ this (None: all).
+        cache_dir: where the resized-frame cache lives (None: inside the dataset).
+        progress: show a progress bar while the cache fills.
+    """
+    from orchardnav.data.torch import Demonstrations
+
+    check_selection(controlled_by, label)
+    return Demonstrations(
+        ds,
+        ids,
+        size=size,
+        controlled_by=None if controlled_by == ALL else controlled_by,
+        max_iteration=max_iteration,
+        label=label,
+        cache_dir=cache_dir,
+        progress=progress,
+    )
 
 
 def _comparable(train_cfg: Any) -> dict[str, Any]:

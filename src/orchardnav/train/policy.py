@@ -30,23 +30,23 @@ from torch.utils.data import DataLoader, Dataset
 from orchardnav.config import to_dict
 from orchardnav.data.augment import AugmentConfig, augment_batch
 from orchardnav.errors import OrchardNavError
-from orchardnav.keys import AGENT, PILOT, STATE_FLIP_SIGN
-from orchardnav.models.checkpoint import (
-    WEIGHTS_FILE,
-    Provenance,
-    RunConfig,
-    load_model,
-    save_weights,
-)
+from orchardnav.keys import PILOT, STATE_FLIP_SIGN
+from orchardnav.models.checkpoint import WEIGHTS_FILE, Provenance, RunConfig, save_weights
 from orchardnav.models.policy import LatentPolicy, PolicyConfig, policy_loss
+from orchardnav.models.registry import load_model
 from orchardnav.models.vae import VAE, reparameterize, to_model_range
-from orchardnav.models.vae_controller import VAEController, VAEControllerConfig
-from orchardnav.train.common import finish_run, open_dataset, split, start_run
+from orchardnav.models.vae_controller import NAME, VAEController, VAEControllerConfig
+from orchardnav.train.common import (
+    check_selection,
+    finish_run,
+    load_demonstrations,
+    open_dataset,
+    split,
+    start_run,
+)
 from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask, resolve_device
 
 log = logging.getLogger(__name__)
-
-LABELS = ("command", "pilot_command")
 
 
 @dataclass(frozen=True)
@@ -73,12 +73,7 @@ class PolicyTrainConfig:
     (breaks the link between frame and command; see `shuffled_commands`)."""
 
     def __post_init__(self) -> None:
-        if self.controlled_by not in (PILOT, AGENT, "all"):
-            raise ValueError(
-                f"controlled_by must be 'pilot', 'agent' or 'all', got {self.controlled_by!r}"
-            )
-        if self.label not in LABELS:
-            raise ValueError(f"label must be one of {LABELS}, got {self.label!r}")
+        check_selection(self.controlled_by, self.label)
 
 
 class LatentBatch(NamedTuple):
@@ -164,7 +159,7 @@ def _null():
 class PolicyTask(TrainTask):
     """The policy's hooks; ``model`` is the whole controller, only its policy is trained."""
 
-    model_name = "vae_controller"
+    model_name = NAME
 
     def __init__(self, model: VAEController, cfg: PolicyTrainConfig) -> None:
         self.model = model
@@ -217,17 +212,6 @@ class PolicyTask(TrainTask):
         save_weights(self.model, out_dir / WEIGHTS_FILE, self.model_name)
 
 
-def _demonstrations(ds, ids, cfg: PolicyTrainConfig, size, max_iteration, cache_dir):
-    from orchardnav.data.torch import Demonstrations
-
-    return Demonstrations(
-        ds, ids, size=size,
-        controlled_by=None if cfg.controlled_by == "all" else cfg.controlled_by,
-        max_iteration=max_iteration, label=cfg.label, cache_dir=cache_dir,
-        progress=cfg.trainer.progress,
-    )
-
-
 def train_policy(
     vae_run: str | Path,
     data: Any,
@@ -263,7 +247,7 @@ def train_policy(
     cfg = dataclasses.replace(cfg, model=policy_cfg)
     ctrl_cfg = VAEControllerConfig(vae.cfg, policy_cfg)
     run_cfg = RunConfig(
-        "vae_controller", to_dict(ctrl_cfg), to_dict(cfg),
+        NAME, to_dict(ctrl_cfg), to_dict(cfg),
         extra={"vae_run": str(Path(vae_run).resolve()), "max_iteration": max_iteration},
     )
     ds = open_dataset(data)
@@ -280,11 +264,10 @@ def train_policy(
         )
         prov = start_run(out_dir, run_cfg, cfg, prov, resume=False)
 
-    size = vae.cfg.image_size
-    train_demos = _demonstrations(ds, train_ids, cfg, size, max_iteration, cache_dir)
-    val_demos = (
-        _demonstrations(ds, val_ids, cfg, size, max_iteration, cache_dir) if val_ids else None
-    )
+    sel = (cfg.controlled_by, cfg.label, vae.cfg.image_size, max_iteration, cache_dir,
+           tcfg.progress)
+    train_demos = load_demonstrations(ds, train_ids, *sel)
+    val_demos = load_demonstrations(ds, val_ids, *sel) if val_ids else None
     if len(train_demos) == 0:
         raise OrchardNavError(
             f"{ds.root}: no {cfg.controlled_by} demonstrations in the training episodes "
