@@ -11,6 +11,7 @@ from PIL import Image
 from orchardnav.data import EpisodeMeta, Recorder
 from orchardnav.keys import AGENT, PILOT
 from orchardnav.tick import Tick
+from orchardnav.world.conditions import FlightConditions
 
 NEPTUNE_COLUMNS = [
     "time", "utm_pos_x", "utm_pos_y", "heading", "odom_pos_x", "odom_pos_y", "odom_pos_z",
@@ -34,8 +35,8 @@ def record(root: Path, episodes: int = 2, ticks: int = 10, codec: str = "raw",
     """Record ``episodes`` episodes of ``ticks`` ticks; odd ticks are the pilot's."""
     with Recorder(root, codec=codec) as rec:
         for e in range(episodes):
-            rec.begin_episode(EpisodeMeta(source="sim", preset="mixed", row=e, iteration=e,
-                                          tags=tags, seed=e, speed=0.6, config={"e": e}))
+            rec.begin_episode(EpisodeMeta(source="sim", conditions=FlightConditions(row=e), iteration=e,
+                                          tags=tags, seed=e, config={"e": e}))
             for i in range(ticks):
                 state = np.arange(6, dtype=np.float32) + i
                 rec.append(Tick(timestamp=i / 30, image=frame(i), state=state,

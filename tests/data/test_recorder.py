@@ -16,6 +16,7 @@ from orchardnav.data import codec as codecs
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import STATE_NAMES
 from orchardnav.tick import EncodedFrame, Tick
+from orchardnav.world.conditions import FlightConditions
 
 
 @pytest.mark.parametrize("codec", ["raw", "png", "jpeg"])
@@ -26,8 +27,8 @@ def test_round_trip(tmp_path: Path, codec: str) -> None:
     assert [e.id for e in ds.episodes] == [0, 1]
     e1 = ds.episode(1)
     assert e1.complete and e1.n_ticks == 10 and e1.codec == codec
-    assert e1.meta == EpisodeMeta(source="sim", preset="mixed", row=1, iteration=1,
-                                  tags=("demo",), seed=1, speed=0.6, config={"e": 1})
+    assert e1.meta == EpisodeMeta(source="sim", conditions=FlightConditions(row=1), iteration=1,
+                                  tags=("demo",), seed=1, config={"e": 1})
     assert e1.extra == {"outcome": "end_of_row", "distance_m": 11.0}
     df = ds.ticks()
     assert len(df) == 20 and len(ds) == 20
@@ -119,7 +120,18 @@ def test_bad_calls(tmp_path: Path) -> None:
             Recorder(root)
         rec.end_episode()
     with pytest.raises(ValueError):
-        EpisodeMeta(speed=-1.0)
+        EpisodeMeta(conditions={"preset": "mixed"})
+
+
+def test_version_1_metadata_reads_as_conditions() -> None:
+    v1 = {"source": "sim", "preset": "walnut", "row": 2, "season": "winter", "time_of_day": "noon",
+          "weather": "cloudy", "speed": 0.8, "controller": "expert", "seed": 3, "iteration": 0}
+    meta = EpisodeMeta.from_dict(v1)
+    assert meta.conditions == FlightConditions(preset="walnut", row=2, season="winter", weather="cloudy",
+                                               speed=0.8)
+    real = EpisodeMeta.from_dict({"source": "rosbag", "preset": None, "row": None, "speed": None})
+    assert real.conditions is None
+    assert EpisodeMeta.from_dict(meta.to_dict()) == meta
 
 
 def test_encoded_frames_are_stored_as_is_in_the_episodes_codec(tmp_path: Path) -> None:

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from orchardnav.errors import OrchardNavError
 from orchardnav.sim import ENV_ID
 
 
@@ -38,9 +39,29 @@ def test_info_and_spaces(env):
     assert env.observation_space.contains(obs)
     for key in ("progress", "lateral_offset", "heading_error", "obstacle_ahead", "clearance", "collided"):
         assert key in info
-    assert env.unwrapped.sim.cfg.speed == 0.8
+    assert env.unwrapped.sim.speed == 0.8 and env.unwrapped.conditions.speed == 0.8
 
 
 def test_unknown_option_rejected(env):
-    with pytest.raises(ValueError, match="colour"):
+    with pytest.raises(OrchardNavError, match="colour"):
         env.reset(seed=0, options={"colour": "red"})
+
+
+def test_make_takes_flight_conditions_field_by_field():
+    e = gym.make(ENV_ID, preset="almond", row=1, weather="windy", height=1.7)
+    try:
+        obs, info = e.reset(seed=0)
+        cond = e.unwrapped.conditions
+        assert (cond.preset, cond.row, cond.weather, cond.height) == ("almond", 1, "windy", 1.7)
+        assert e.unwrapped.sim.spec.preset == "almond" and info["row"] == 1
+        assert abs(float(e.unwrapped.sim.data.qpos[2]) - 1.7) < 1e-9
+    finally:
+        e.close()
+
+
+def test_windy_weather_strengthens_the_gusts():
+    from orchardnav.sim import DisturbanceConfig
+
+    d = DisturbanceConfig()
+    assert d.for_weather("windy").gust_std == d.gust_std * d.windy_gust_scale
+    assert d.for_weather("sunny") == d and d.for_weather("cloudy") == d

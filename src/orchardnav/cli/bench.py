@@ -37,11 +37,18 @@ def train(
 
 
 @app.command("data")
-def data(as_json: bool = typer.Option(False, "--json", help="Print one JSON line.")) -> None:
+def data(
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON line."),
+    record_ticks: int = typer.Option(300, help="640×480 ticks recorded in each of two episodes."),
+    loader_samples: int = typer.Option(6144, help="Training samples timed through each loader."),
+    batch_size: int = typer.Option(128, help="Loader batch size."),
+    size: int = typer.Option(128, help="Training frame side, px."),
+) -> None:
     """Flight dataset: recorder ticks/s at 640×480, training-loader samples/s at 128×128."""
     from orchardnav.bench.data import bench_data
 
-    emit(bench_data(), as_json)
+    emit(bench_data(record_ticks=record_ticks, loader_samples=loader_samples, batch_size=batch_size,
+                    size=size), as_json)
 
 
 @app.command("sim")

@@ -1,63 +1,93 @@
-"""`orchardnav eval …`: fly a trained controller and measure it; plots and t-tests from saved JSON."""
+"""`orchardnav eval …`: fly a trained controller and measure it; plots and t-tests from saved JSON.
+
+``eval fly``'s flight flags come from `world.FlightConditions` (``--preset``, ``--season``,
+``--speed``, …) and its camera flags from `sim.SimConfig`, so they never disagree with the
+configs.
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import typer
 
+from orchardnav.cli.flags import FlagStyle, build_config, command_with_configs, param
+from orchardnav.errors import OrchardNavError
+from orchardnav.sim.config import SimConfig
+from orchardnav.world.conditions import FlightConditions
+
 app = typer.Typer(help="Evaluate controllers: flights, metrics, plots, t-tests.", no_args_is_help=True)
 
+CONDITION_STYLE = FlagStyle(hidden=frozenset({("row",)}))
+"""Every flight condition is a flag but the row: ``--rows`` lists the rows to fly."""
+CAMERA_STYLE = FlagStyle(only=("image_width", "image_height", "max_time_s"))
+"""The camera size and the time limit of the simulator's settings."""
 
-def _ints(text: str) -> list[int]:
+
+def ints(text: str, what: str) -> list[int]:
+    """Comma-separated integers, or one clear error naming ``what``."""
     try:
-        return [int(v) for v in text.split(",") if v.strip()]
-    except ValueError as exc:
-        raise typer.BadParameter(f"expected comma-separated integers, got {text!r}") from exc
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise OrchardNavError(f"{what}: expected comma-separated integers, got {text!r}") from None
+    if not values:
+        raise OrchardNavError(f"{what}: name at least one, got {text!r}")
+    return values
 
 
-@app.command()
-def fly(
-    controller: Path = typer.Option(..., "--controller", help="Run folder of a trained controller."),
-    out: Path = typer.Option(..., "--out", help="Folder for flights/, maps/ and metrics.json."),
-    preset: str = typer.Option("mixed", help="Orchard preset: mixed, walnut, almond."),
-    rows: str = typer.Option("6,7", help="Comma-separated rows (mixed: 0-5 train, 6-7 unseen)."),
-    flights: int = typer.Option(1, help="Flights per row."),
-    watch: bool = typer.Option(True, help="The pilot watches and takes over (else: nobody watching)."),
-    season: str | None = typer.Option(None, help="Season (default: the preset's)."),
-    time_of_day: str = typer.Option("noon", help="morning, noon or afternoon."),
-    weather: str = typer.Option("sunny", help="sunny or cloudy."),
-    row_length: float | None = typer.Option(None, help="Row length, m (default: the preset's)."),
-    speed: float = typer.Option(0.6, help="Forward speed, m/s."),
-    image_size: int = typer.Option(128, help="Camera image side, px."),
-    orchard_seed: int = typer.Option(0, help="Seed of the orchard layout."),
-    seed: int = typer.Option(0, help="Seeds the flights."),
-    workers: int | None = typer.Option(None, help="Processes (default: the number of cores)."),
-) -> None:
-    """Fly CONTROLLER along rows and write per-flight and pooled metrics and a map per flight."""
+def _fly(kw: dict[str, Any], values: dict[str, dict[str, Any]]) -> None:
     from orchardnav.eval.evaluate import evaluate
+    from orchardnav.eval.rollout import RolloutConfig
 
-    doc = evaluate(controller, out, preset=preset, rows=_ints(rows), flights_per_row=flights,
-                   watch=watch, season=season, time_of_day=time_of_day, weather=weather,
-                   row_length=row_length, speed=speed, image_size=image_size,
-                   orchard_seed=orchard_seed, seed=seed, workers=workers)
+    conditions = build_config(FlightConditions, None, values["conditions"], style=CONDITION_STYLE)
+    sim = build_config(SimConfig, None, values["sim"], style=CAMERA_STYLE)
+    doc = evaluate(kw["controller"], kw["out"], conditions, rows=ints(kw["rows"], "--rows"),
+                   flights_per_row=kw["flights"], watch=kw["watch"], seed=kw["seed"],
+                   rollout=RolloutConfig(sim=sim, record=False), workers=kw["workers"])
     typer.echo(json.dumps(doc["rollouts"], indent=1))
-    typer.echo(f"results: {out.resolve()}")
+    typer.echo(f"results: {Path(kw['out']).resolve()}")
+
+
+app.command("fly")(command_with_configs(
+    {"conditions": (FlightConditions, CONDITION_STYLE), "sim": (SimConfig, CAMERA_STYLE)},
+    [
+        param("controller", Path,
+              typer.Option(..., "--controller", help="Run folder of a trained controller.")),
+        param("out", Path, typer.Option(..., "--out", help="Folder for flights/, maps/ and metrics.json.")),
+        param("rows", str, typer.Option("6,7", help="Comma-separated rows (mixed: 0-5 train, 6-7 unseen).")),
+        param("flights", int, typer.Option(1, help="Flights per row.")),
+        param("watch", bool, typer.Option(True, help="The pilot watches and takes over (else: nobody).")),
+        param("seed", int, typer.Option(0, help="Seeds the flights.")),
+        param("workers", int | None, typer.Option(None, help="Processes (default: the number of cores).")),
+    ],
+    _fly,
+    "Fly CONTROLLER along rows and write per-flight and pooled metrics and a map per flight.",
+))
 
 
 @app.command()
 def plots(workdir: Path = typer.Argument(..., help="A dagger workdir.")) -> None:
     """Redraw a dagger workdir's intervention-rate box plot and command histograms from its JSON."""
-    from orchardnav.eval.plots import command_histograms, intervention_boxplot
+    from orchardnav.imitation.loop import draw_plots
 
-    paths = sorted(workdir.glob("iter_*/metrics.json"), key=lambda p: int(p.parent.name[5:]))
-    paths += list(workdir.glob("final/metrics.json"))
-    if not paths:
-        raise typer.BadParameter(f"{workdir}: no iter_*/metrics.json")
-    intervention_boxplot(paths, workdir / "intervention_rate.png")
-    command_histograms(paths, workdir / "commands.png")
-    typer.echo(f"{workdir / 'intervention_rate.png'}\n{workdir / 'commands.png'}")
+    for path in draw_plots(workdir):
+        typer.echo(str(path))
+
+
+def _rates(path: Path) -> list[float]:
+    from orchardnav.data.schema import read_json
+
+    doc = read_json(path)
+    try:
+        rates = doc["rollouts"]["intervention_rates"]
+    except (KeyError, TypeError):
+        raise OrchardNavError(f"{path}: no rollouts.intervention_rates (a metrics.json of agent flights "
+                              f"from `eval fly` or an iteration ≥ 1 of `dagger`)") from None
+    if not isinstance(rates, list) or len(rates) < 2:
+        raise OrchardNavError(f"{path}: a t-test needs ≥ 2 flights' intervention rates, got {rates!r}")
+    return [float(r) for r in rates]
 
 
 @app.command()
@@ -68,6 +98,4 @@ def ttest(
     """Welch's t-test on the per-flight intervention rates of two metrics files."""
     from orchardnav.eval.metrics import welch_ttest
 
-    ra = json.loads(a.read_text())["rollouts"]["intervention_rates"]
-    rb = json.loads(b.read_text())["rollouts"]["intervention_rates"]
-    typer.echo(json.dumps(welch_ttest(ra, rb)))
+    typer.echo(json.dumps(welch_ttest(_rates(a), _rates(b))))

@@ -148,16 +148,32 @@ def command_with_flags(
     ``run(kwargs, flag_values)`` is called with the fixed parameters' values and the flags'
     (None where not given); `build_config` turns the latter into a config.
     """
-    flags = flags_of(cls, style)
-    names = {f.param for f in flags}
-    clash = names & {p.name for p in fixed}
-    if clash:
-        raise RuntimeError(f"{cls.__name__}: flags {sorted(clash)} clash with the command's own")
+
+    def call(kwargs: dict[str, Any], values: dict[str, dict[str, Any]]) -> None:
+        run(kwargs, values["config"])
+
+    return command_with_configs({"config": (cls, style)}, fixed, call, doc)
+
+
+def command_with_configs(
+    configs: dict[str, tuple[type, FlagStyle]], fixed: list[inspect.Parameter], run: Any, doc: str,
+) -> Any:
+    """A typer command taking ``fixed`` parameters, then the flags of each config class.
+
+    ``run(kwargs, values)`` is called with the fixed parameters' values and, for each key of
+    ``configs``, that config's flag values (None where not given).
+    """
+    flags = {key: flags_of(cls, style) for key, (cls, style) in configs.items()}
+    seen = [p.name for p in fixed] + [f.param for fl in flags.values() for f in fl]
+    dupes = sorted({n for n in seen if seen.count(n) > 1})
+    if dupes:
+        raise RuntimeError(f"generated flags collide: {dupes}")
 
     def command(**kwargs: Any) -> None:
-        values = {k: kwargs.pop(k) for k in list(kwargs) if k in names}
+        values = {key: {f.param: kwargs.pop(f.param) for f in fl} for key, fl in flags.items()}
         run(kwargs, values)
 
-    command.__signature__ = inspect.Signature(fixed + [option(f) for f in flags])  # type: ignore[attr-defined]
+    params = fixed + [option(f) for fl in flags.values() for f in fl]
+    command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
     command.__doc__ = doc
     return command

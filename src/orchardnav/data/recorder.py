@@ -147,7 +147,7 @@ class Recorder:
 
     Example:
         >>> with Recorder("runs/ds") as rec:  # doctest: +SKIP
-        ...     rec.begin_episode(EpisodeMeta(source="sim", preset="mixed"))
+        ...     rec.begin_episode(EpisodeMeta.simulated(FlightConditions()))
         ...     rec.append(Tick(timestamp=0.0, image=img, state=s, command=0.1,
         ...                     controlled_by="agent"))
         ...     rec.end_episode(extra={"outcome": "end_of_row"})

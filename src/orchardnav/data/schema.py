@@ -16,18 +16,21 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from orchardnav.config import from_dict as config_from_dict
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, PILOT, STATE_NAMES
+from orchardnav.world.conditions import FlightConditions
 
 FORMAT_NAME = "orchardnav-flight-dataset"
-FORMAT_VERSION = 1
-"""On-disk version. Bump when a reader of the previous version would misread the new one."""
+FORMAT_VERSION = 2
+"""On-disk version. Bump when a reader of the previous version would misread the new one.
+Version 2: an episode's flight conditions are one ``meta.conditions`` mapping
+(`world.FlightConditions`); version 1 held some of them as top-level keys, read as version 2."""
 
 DATASET_FILE = "dataset.json"
 EPISODES_DIR = "episodes"
@@ -67,29 +70,17 @@ def episode_name(episode_id: int) -> str:
 
 @dataclass(frozen=True)
 class EpisodeMeta:
-    """How an episode was flown; written once when it begins.
-
-    Simulator fields (``preset`` … ``weather``) are ``None`` for real flights.
-    """
+    """How an episode was flown; written once when it begins."""
 
     source: str = "sim"
     """Where the flight comes from: ``sim``, ``neptune`` (the authors' folders), ``rosbag``."""
-    preset: str | None = None
-    """Orchard preset (``mixed``, ``walnut``, ``almond``) when simulated."""
-    row: int | None = None
-    """Row index flown, when simulated."""
-    season: str | None = None
-    """Season of the simulated orchard."""
-    time_of_day: str | None = None
-    """Time of day of the simulated orchard (``morning``, ``noon``, ``afternoon``)."""
-    weather: str | None = None
-    """Weather of the simulated orchard (``sunny``, ``cloudy``)."""
+    conditions: FlightConditions | None = None
+    """Where and how a simulated flight was flown (orchard, row, season, light, weather, speed,
+    height); None for real flights."""
     controller: str | None = None
     """Who flew when the pilot did not: ``expert``, ``vae``, ``ross2013``, ``dronet``, …"""
     checkpoint: str | None = None
     """Checkpoint of the learned controller, if any."""
-    speed: float | None = None
-    """Forward speed setpoint, m/s."""
     seed: int | None = None
     """Seed of the flight (world, disturbances, pilot)."""
     iteration: int = 0
@@ -102,8 +93,8 @@ class EpisodeMeta:
     def __post_init__(self) -> None:
         if not isinstance(self.source, str) or not self.source:
             raise ValueError(f"source must be a non-empty string, got {self.source!r}")
-        if self.speed is not None and not (math.isfinite(self.speed) and self.speed >= 0):
-            raise ValueError(f"speed must be a finite speed ≥ 0 m/s, got {self.speed!r}")
+        if self.conditions is not None and not isinstance(self.conditions, FlightConditions):
+            raise ValueError(f"conditions must be FlightConditions or None, got {self.conditions!r}")
         if not isinstance(self.iteration, int) or self.iteration < 0:
             raise ValueError(f"iteration must be an int ≥ 0, got {self.iteration!r}")
         tags = (self.tags,) if isinstance(self.tags, str) else tuple(self.tags)
@@ -124,9 +115,15 @@ class EpisodeMeta:
         return d
 
     @classmethod
+    def simulated(cls, conditions: FlightConditions, **fields: Any) -> EpisodeMeta:
+        """The metadata of a simulated flight in ``conditions``."""
+        return cls(source="sim", conditions=conditions, **fields)
+
+    @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EpisodeMeta:
         """Inverse of ``to_dict``; unknown keys are an error naming them."""
         names = {f.name for f in dataclasses.fields(cls)}
+        data = _v1_meta(data)
         unknown = set(data) - names
         if unknown:
             raise OrchardNavError(f"EpisodeMeta: unknown keys {sorted(unknown)}")
@@ -134,9 +131,26 @@ class EpisodeMeta:
         if "tags" in kwargs:
             kwargs["tags"] = tuple(kwargs["tags"])
         try:
+            if isinstance(kwargs.get("conditions"), dict):
+                kwargs["conditions"] = config_from_dict(FlightConditions, kwargs["conditions"])
             return cls(**kwargs)
         except (TypeError, ValueError) as exc:
             raise OrchardNavError(f"EpisodeMeta: {exc}") from exc
+
+
+V1_CONDITION_KEYS = ("preset", "row", "season", "time_of_day", "weather", "speed")
+"""Version-1 episode metadata held these flight conditions as top-level keys."""
+
+
+def _v1_meta(data: dict[str, Any]) -> dict[str, Any]:
+    """Version-1 metadata (flat condition keys) as version 2 (a ``conditions`` mapping)."""
+    if not any(k in data for k in V1_CONDITION_KEYS):
+        return data
+    data = dict(data)
+    old = {k: data.pop(k, None) for k in V1_CONDITION_KEYS}
+    if old["preset"] is not None and "conditions" not in data:  # a simulated flight
+        data["conditions"] = {k: v for k, v in old.items() if v is not None}
+    return data
 
 
 @dataclass(frozen=True)

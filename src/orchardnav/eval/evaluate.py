@@ -8,49 +8,65 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from orchardnav.config import to_dict
+from orchardnav.errors import OrchardNavError
 from orchardnav.eval.metrics import command_histogram, pooled_metrics
+from orchardnav.eval.plots import flight_map
 from orchardnav.eval.rollout import FlightSpec, RolloutConfig, run_flights
-from orchardnav.pilot.shared_control import PilotConfig
-from orchardnav.sim.flight import SimConfig
+from orchardnav.world.conditions import FlightConditions
+
+EVAL_ROWS = (6, 7)
+"""Rows of the mixed orchard the imitation loop never flies (its training rows are 0–5)."""
 
 
 def evaluate(
     controller: str | Path,
     out: str | Path,
-    preset: str = "mixed",
-    rows: Sequence[int] = (6, 7),
+    conditions: FlightConditions | None = None,
+    rows: Sequence[int] = EVAL_ROWS,
     flights_per_row: int = 1,
     watch: bool = True,
-    season: str | None = None,
-    time_of_day: str = "noon",
-    weather: str = "sunny",
-    row_length: float | None = None,
-    speed: float = 0.6,
-    image_size: int = 128,
-    orchard_seed: int = 0,
     seed: int = 0,
-    pilot: PilotConfig | None = None,
+    rollout: RolloutConfig | None = None,
     workers: int | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Fly ``controller`` ``flights_per_row`` times along each row; writes ``out/metrics.json``
-    (per flight and pooled: intervention rate, interventions per 100 m, distance before each
-    failure), ``out/flights/`` and ``out/maps/``. Returns the metrics document."""
-    import numpy as np
+    """Fly ``controller`` ``flights_per_row`` times along each of ``rows``.
 
-    from orchardnav.eval.plots import flight_map
-    from orchardnav.train.dagger import LOOP_PILOT
+    Args:
+        controller: run folder of a trained controller (``models.registry.load_controller``).
+        out: folder for ``metrics.json`` (per flight and pooled: intervention rate,
+            interventions per 100 m, distance before each failure), ``flights/`` and ``maps/``.
+        conditions: the flights' conditions (preset, season, light, speed, …); ``row`` is
+            replaced by each of ``rows``. Default: `FlightConditions()`.
+        rows: flight rows (lanes).
+        flights_per_row: flights per row, each with its own seed.
+        watch: the simulated pilot watches and takes over (else the agent flies alone).
+        seed: seeds the flights.
+        rollout: camera, drone and pilot (default: 128×128 camera, the default pilot).
+        workers: processes (default: one per core).
+        progress: a progress bar on a terminal.
 
+    Returns:
+        The metrics document (also ``out/metrics.json``).
+    """
+    base = conditions or FlightConditions()
+    if not rows or flights_per_row < 1:
+        raise OrchardNavError(f"eval: need one or more rows and flights ≥ 1, got rows={list(rows)}, "
+                              f"flights={flights_per_row}")
+    try:
+        flights = [(base.replace(row=int(row)), j) for row in rows for j in range(flights_per_row)]
+    except (ValueError, OrchardNavError) as exc:
+        raise OrchardNavError(f"eval: {exc}") from exc
     out = Path(out)
     specs = [
-        FlightSpec(key=f"r{row}-{j}", mode="shared" if watch else "alone", controller=str(controller),
-                   preset=preset, row=row, season=season, time_of_day=time_of_day, weather=weather,
-                   orchard_seed=orchard_seed, row_length=row_length, speed=speed,
-                   seed=seed * 1_000_003 + 101 * row + j, tags=("eval",))
-        for row in rows for j in range(flights_per_row)
+        FlightSpec(key=f"r{c.row}-{j}", mode="shared" if watch else "alone", controller=str(controller),
+                   conditions=c, seed=seed * 1_000_003 + 101 * c.row + j, tags=("eval",))
+        for c, j in flights
     ]
-    cfg = RolloutConfig(sim=SimConfig(image_width=image_size, image_height=image_size, speed=speed),
-                        pilot=pilot or LOOP_PILOT, record=False)
+    cfg = rollout or RolloutConfig(record=False)
     results = run_flights(specs, cfg, out, workers=workers, progress=progress, desc="eval flights")
     (out / "maps").mkdir(parents=True, exist_ok=True)
     for r in results:
@@ -58,7 +74,8 @@ def evaluate(
     doc = {
         "controller": str(Path(controller).resolve()),
         "watched": watch,
-        "flights": [{"key": r.spec.key, "row": r.spec.row, **r.metrics} for r in results],
+        "conditions": to_dict(base),
+        "flights": [{"key": r.spec.key, "row": r.spec.conditions.row, **r.metrics} for r in results],
         "rollouts": pooled_metrics([r.metrics for r in results]),
         "commands": command_histogram(np.concatenate([r.commands for r in results]),
                                       np.concatenate([r.pilot for r in results])),

@@ -17,18 +17,17 @@ from orchardnav.eval.rollout import FlightResult  # noqa: E402
 
 def flight_map(result: FlightResult, path: str | Path) -> Path:
     """Top-down map of one flight: the orchard it flew, the pilot's segments red, the agent's cyan."""
-    from orchardnav.world.generate import OrchardOptions, make_orchard
+    from orchardnav.world.generate import make_orchard
     from orchardnav.world.topdown import Track, save_map
 
     s = result.spec
-    spec = make_orchard(OrchardOptions(preset=s.preset, season=s.season, time_of_day=s.time_of_day,
-                                       weather=s.weather, seed=s.orchard_seed, row_length=s.row_length))
+    spec = make_orchard(s.conditions.orchard_options())
     m = result.metrics
     rate = m.get("intervention_rate")
     label = f"{s.key}: {m['outcome']}, {m['distance_m']:.1f} m" + (
         f", {m['interventions']} take-overs, {100 * rate:.1f} % pilot" if rate is not None else "")
     end = "x" if m["outcome"] == "collision" else ""
-    return save_map(spec, path, [Track(result.xy, result.pilot, label, end)], lanes=[s.row])
+    return save_map(spec, path, [Track(result.xy_world, result.pilot, label, end)], lanes=[s.conditions.row])
 
 
 def _load(paths: Sequence[str | Path]) -> list[dict]:

@@ -24,7 +24,8 @@ import numpy as np
 
 from orchardnav.config import from_dict, to_dict
 from orchardnav.pilot.shared_control import FlightLog, PilotConfig, SimulatedPilot, fly
-from orchardnav.sim.flight import SimConfig
+from orchardnav.sim.config import SimConfig
+from orchardnav.world.conditions import FlightConditions
 
 log = logging.getLogger(__name__)
 
@@ -45,22 +46,8 @@ class FlightSpec:
     """Run folder of the learned controller (``load_controller``); None when demonstrating."""
     controller_name: str = "vae"
     """Name recorded with the episode (``EpisodeMeta.controller``)."""
-    preset: str = "mixed"
-    """Orchard preset."""
-    row: int = 0
-    """Flight row (lane)."""
-    season: str | None = None
-    """Season; None: the preset's."""
-    time_of_day: str = "noon"
-    """Time of day."""
-    weather: str = "sunny"
-    """Weather."""
-    orchard_seed: int = 0
-    """Seed of the orchard layout."""
-    row_length: float | None = None
-    """Row length, m; None: the preset's."""
-    speed: float = 0.6
-    """Forward speed, m/s."""
+    conditions: FlightConditions = field(default_factory=FlightConditions)
+    """Where and how it is flown: orchard, row, season, light, weather, speed, height."""
     seed: int = 0
     """Seeds the flight (disturbances, start) and the pilot."""
     iteration: int = 0
@@ -78,11 +65,7 @@ class FlightSpec:
 
     def reset_options(self) -> dict[str, Any]:
         """The env's ``reset`` options for this flight."""
-        return {
-            "preset": self.preset, "row": self.row, "season": self.season,
-            "time_of_day": self.time_of_day, "weather": self.weather,
-            "orchard_seed": self.orchard_seed, "row_length": self.row_length, "speed": self.speed,
-        }
+        return to_dict(self.conditions)
 
 
 @dataclass(frozen=True)
@@ -106,7 +89,7 @@ class FlightResult:
     spec: FlightSpec
     metrics: dict[str, Any]
     """``eval.metrics.flight_metrics`` plus ``outcome``, ``time_s``, ``row``."""
-    xy: np.ndarray
+    xy_world: np.ndarray
     """(N, 2) positions, world ENU, m."""
     pilot: np.ndarray
     """(N,) True where the pilot flew."""
@@ -170,17 +153,12 @@ def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResul
     if cfg.record:
         shard.parent.mkdir(parents=True, exist_ok=True)
         rec = Recorder(shard, codec=cfg.codec, fsync_interval_s=None)
-        rec.begin_episode(EpisodeMeta(
-            source="sim", preset=spec.preset, row=spec.row, season=spec.season,
-            time_of_day=spec.time_of_day, weather=spec.weather,
-            controller="expert" if agent is None else spec.controller_name,
-            checkpoint=spec.controller, speed=spec.speed, seed=spec.seed, iteration=spec.iteration,
+        rec.begin_episode(EpisodeMeta.simulated(
+            spec.conditions, controller="expert" if agent is None else spec.controller_name,
+            checkpoint=spec.controller, seed=spec.seed, iteration=spec.iteration,
             tags=(*spec.tags, f"flight:{spec.key}"), config=to_dict(spec),
         ))
-
-        def on_tick(t: dict[str, Any]) -> None:
-            rec.append(timestamp=t["timestamp"], image=t["image"], state=t["state"], command=t["command"],
-                       controlled_by=t["controlled_by"], pilot_command=t["pilot_command"])
+        on_tick = rec.append
 
     try:
         if spec.mode == "alone":
@@ -191,7 +169,7 @@ def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResul
                          spec.reset_options(), on_tick)
         # Failures are judged on the agent's ticks only: a demonstration has none.
         judged = flight.pilot if spec.mode != "demonstrate" else np.ones(flight.ticks, bool)
-        metrics = flight_metrics(flight.xy[:, 0], judged, flight.outcome, flight.distance)
+        metrics = flight_metrics(flight.xy_world[:, 0], judged, flight.outcome, flight.distance)
         if spec.mode == "demonstrate":
             metrics.update(intervention_rate=None, interventions=0, interventions_per_100m=None)
         metrics.update(time_s=flight.time, row=flight.row)
@@ -200,7 +178,7 @@ def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResul
     finally:
         if rec is not None:
             rec.close()
-    result = FlightResult(spec, metrics, flight.xy, flight.pilot, flight.commands,
+    result = FlightResult(spec, metrics, flight.xy_world, flight.pilot, flight.commands,
                           shard if cfg.record else None)
     save_result(out_dir, result)
     return result
@@ -215,7 +193,7 @@ def save_result(out_dir: Path, result: FlightResult) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     tmp = folder / f".{result.spec.key}.npz.tmp"
     with open(tmp, "wb") as f:
-        np.savez(f, xy=result.xy, pilot=result.pilot, commands=result.commands)
+        np.savez(f, xy_world=result.xy_world, pilot=result.pilot, commands=result.commands)
     os.replace(tmp, folder / f"{result.spec.key}.npz")
     doc = {"spec": to_dict(result.spec), "metrics": result.metrics,
            "shard": str(result.shard) if result.shard else None}
@@ -232,7 +210,7 @@ def load_result(out_dir: Path, key: str) -> FlightResult | None:
         return None
     doc = json.loads(path.read_text())
     with np.load(folder / f"{key}.npz") as z:
-        xy, pilot, commands = z["xy"], z["pilot"], z["commands"]
+        xy, pilot, commands = z["xy_world"], z["pilot"], z["commands"]
     spec = from_dict(FlightSpec, doc["spec"])
     return FlightResult(spec, doc["metrics"], xy, pilot, commands,
                         Path(doc["shard"]) if doc.get("shard") else None)

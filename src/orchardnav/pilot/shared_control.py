@@ -21,6 +21,7 @@ from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot
 from orchardnav.sim import constants as C
 from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.sim.flight import OrchardSim
+from orchardnav.tick import Tick
 
 
 @dataclass(frozen=True)
@@ -117,13 +118,13 @@ class FlightLog:
     """What happened in one flight (per-tick arrays of equal length N).
 
     Attributes:
-        xy: (N, 2) positions, world ENU, m.  pilot: (N,) True where the pilot flew.
+        xy_world: (N, 2) positions, world ENU, m.  pilot: (N,) True where the pilot flew.
         commands: (N,) commands that flew.  outcome: ``complete``, ``collision`` or ``timeout``.
         distance: distance flown along the row, m.  time: flight time, s.
         interventions: number of take-overs.  row: flight row.
     """
 
-    xy: np.ndarray
+    xy_world: np.ndarray
     pilot: np.ndarray
     commands: np.ndarray
     outcome: str
@@ -156,8 +157,8 @@ class FlightLog:
         }
 
 
-TickSink = Callable[[dict[str, Any]], None]
-"""Receives each tick: timestamp, image, state, command, controlled_by, pilot_command."""
+TickSink = Callable[[Tick], None]
+"""Receives each tick before it is flown (``iteration`` left None: the episode's)."""
 
 
 def fly_expert(sim: OrchardSim, pilot: SimulatedPilot, lane: int, rng: np.random.Generator) -> FlightLog:
@@ -200,7 +201,7 @@ def fly(
         pilot: the simulated pilot; None: the agent flies with nobody watching (no pilot
             command is known, ``pilot_command`` is NaN).
         seed: seeds the env's reset.
-        options: env reset options (preset, row, season, …).
+        options: env reset options: `FlightConditions` fields (preset, row, season, …).
         on_tick: called with every tick before it is flown (e.g. a dataset recorder).
     """
     if agent is None and pilot is None:
@@ -210,7 +211,7 @@ def fly(
         pilot.reset()
     if agent is not None:
         agent.reset()
-    speed = env.sim.cfg.speed  # type: ignore[union-attr]
+    speed = env.sim.speed  # type: ignore[union-attr]
     xy, flown, commands, fail = [], [], [], []
     interventions, pilot_flying = 0, agent is None
     x_start = float(info["progress"])
@@ -231,16 +232,8 @@ def fly(
         if not math.isfinite(cmd):
             raise ValueError(f"controller returned a non-finite command {cmd}")
         if on_tick is not None:
-            on_tick(
-                {
-                    "timestamp": float(info["time"]),
-                    "image": obs[OBS_IMAGE],
-                    "state": obs[OBS_STATE],
-                    "command": cmd,
-                    "controlled_by": PILOT if pilot_flying else AGENT,
-                    "pilot_command": pilot_cmd,
-                }
-            )
+            on_tick(Tick(float(info["time"]), obs[OBS_IMAGE], obs[OBS_STATE], cmd,
+                         PILOT if pilot_flying else AGENT, pilot_cmd))
         xy.append((float(env.sim.data.qpos[0]), float(env.sim.data.qpos[1])))  # type: ignore[union-attr]
         flown.append(pilot_flying)
         commands.append(cmd)

@@ -16,13 +16,14 @@ from orchardnav.sim import gl
 gl.configure()  # before any sub-module imports mujoco; `gl.selected()` says what and why
 
 if TYPE_CHECKING:
+    from orchardnav.sim.config import SimConfig
     from orchardnav.sim.disturbances import DisturbanceConfig
-    from orchardnav.sim.flight import OrchardSim, SimConfig
+    from orchardnav.sim.flight import OrchardSim
 
 _LAZY = {
     "DisturbanceConfig": "orchardnav.sim.disturbances",
     "OrchardSim": "orchardnav.sim.flight",
-    "SimConfig": "orchardnav.sim.flight",
+    "SimConfig": "orchardnav.sim.config",
 }
 
 __all__ = ["ENV_ID", "DisturbanceConfig", "OrchardSim", "SimConfig"]

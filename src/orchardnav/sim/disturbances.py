@@ -5,6 +5,7 @@ All draws come from the generator handed in, so a flight is reproducible from it
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -25,15 +26,23 @@ class DisturbanceConfig:
     """Magnitude of the constant sideways force in the body frame (its sign drawn per flight), N."""
     state_noise_std: tuple[float, float, float, float, float, float] = (0.01, 0.01, 0.03, 0.03, 0.02, 0.02)
     """Noise on the policy state [roll, pitch, vx, vy, yaw_rate, height] (rad, m/s, rad/s, m)."""
+    windy_gust_scale: float = 2.5
+    """In ``windy`` weather the gusts' standard deviation is this many times ``gust_std``."""
 
     def __post_init__(self) -> None:
-        for name in ("gust_std", "drag_coeff", "imbalance_force"):
+        for name in ("gust_std", "drag_coeff", "imbalance_force", "windy_gust_scale"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be ≥ 0, got {getattr(self, name)}")
         if self.gust_time_constant <= 0:
             raise ValueError(f"gust_time_constant must be > 0, got {self.gust_time_constant}")
         if len(self.state_noise_std) != 6 or min(self.state_noise_std) < 0:
             raise ValueError(f"state_noise_std must be 6 values ≥ 0, got {self.state_noise_std}")
+
+    def for_weather(self, weather: str) -> DisturbanceConfig:
+        """The levels in ``weather``: gusts ``windy_gust_scale`` times stronger when windy."""
+        if weather != "windy":
+            return self
+        return dataclasses.replace(self, gust_std=self.gust_std * self.windy_gust_scale)
 
     @classmethod
     def off(cls) -> DisturbanceConfig:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any
 
@@ -10,22 +9,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE, OBS_STATE, STATE_DIM
-from orchardnav.sim.flight import OrchardSim, SimConfig
+from orchardnav.sim.config import SimConfig
+from orchardnav.sim.flight import OrchardSim
+from orchardnav.world.conditions import FlightConditions
 from orchardnav.world.generate import OrchardOptions, make_orchard
-
-ORCHARD_KEYS = (
-    "preset",
-    "season",
-    "time_of_day",
-    "weather",
-    "orchard_seed",
-    "missing_rate",
-    "protrude_rate",
-    "row_length",
-)
-"""``reset`` options that change the orchard (and so rebuild the model)."""
-
 
 STATE_BOUND = np.array([math.pi, math.pi / 2, 10.0, 10.0, 10.0, 20.0], dtype=np.float32)
 """Bounds of the policy state's observation space (rad, m/s, rad/s, m)."""
@@ -69,10 +58,12 @@ class OrchardRowEnv(gym.Env):
     the nearest obstacle ahead, clearance, collision) and ``outcome`` at the end.
 
     ## Arguments
-    ``gym.make("orchardnav/OrchardRow-v0", preset="mixed", row=0, season=None,
-    time_of_day="noon", weather="sunny", orchard_seed=0, speed=0.6, sim_config=SimConfig())``.
-    ``reset(seed=…, options={...})`` takes any of ``preset, row, season, time_of_day,
-    weather, orchard_seed, missing_rate, protrude_rate, row_length, speed``.
+    ``gym.make("orchardnav/OrchardRow-v0", sim_config=SimConfig(), conditions=None, **fields)``:
+    the flights' default `world.FlightConditions` (preset, row, season, time_of_day,
+    weather, orchard_seed, row_length, missing_rate, protrude_rate, speed, height), given whole
+    as ``conditions`` or field by field, e.g. ``preset="walnut", speed=0.8``.
+    ``reset(seed=…, options={...})`` takes any of those fields for this flight and the ones
+    after it that don't name them (the defaults stand for fields not given).
 
     ## Version History
     * v0: initial version.
@@ -82,32 +73,17 @@ class OrchardRowEnv(gym.Env):
 
     def __init__(
         self,
-        preset: str = "mixed",
-        row: int = 0,
-        season: str | None = None,
-        time_of_day: str = "noon",
-        weather: str = "sunny",
-        orchard_seed: int = 0,
-        speed: float | None = None,
         sim_config: SimConfig | None = None,
         render_mode: str | None = None,
+        conditions: FlightConditions | None = None,
+        **fields: Any,
     ) -> None:
         cfg = sim_config or SimConfig()
-        if speed is not None:
-            cfg = dataclasses.replace(cfg, speed=speed)
         self.sim_config = cfg
-        self.defaults: dict[str, Any] = {
-            "preset": preset,
-            "row": row,
-            "season": season,
-            "time_of_day": time_of_day,
-            "weather": weather,
-            "orchard_seed": orchard_seed,
-            "missing_rate": None,
-            "protrude_rate": None,
-            "row_length": None,
-            "speed": cfg.speed,
-        }
+        try:
+            self.defaults: FlightConditions = (conditions or FlightConditions()).replace(**fields)
+        except ValueError as exc:
+            raise OrchardNavError(f"OrchardRowEnv: {exc}") from exc
         self.render_mode = render_mode
         self.observation_space = spaces.Dict(
             {
@@ -117,29 +93,18 @@ class OrchardRowEnv(gym.Env):
         )
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.sim: OrchardSim | None = None
-        self._orchard_key: tuple | None = None
-        self.settings: dict[str, Any] = dict(self.defaults)
+        self._orchard_key: OrchardOptions | None = None
+        self.conditions: FlightConditions = self.defaults
+        """The conditions of the current flight."""
         self._last_image: np.ndarray | None = None
 
-    def _orchard(self, settings: dict[str, Any]) -> OrchardSim:
-        key = tuple(settings[k] for k in ORCHARD_KEYS)
-        if self.sim is None or key != self._orchard_key:
+    def _orchard(self, conditions: FlightConditions) -> OrchardSim:
+        options = conditions.orchard_options()
+        if self.sim is None or options != self._orchard_key:
             if self.sim is not None:
                 self.sim.close()
-            spec = make_orchard(
-                OrchardOptions(
-                    preset=settings["preset"],
-                    season=settings["season"],
-                    time_of_day=settings["time_of_day"],
-                    weather=settings["weather"],
-                    seed=int(settings["orchard_seed"]),
-                    missing_rate=settings["missing_rate"],
-                    protrude_rate=settings["protrude_rate"],
-                    row_length=settings["row_length"],
-                )
-            )
-            self.sim = OrchardSim(spec, self.sim_config)
-            self._orchard_key = key
+            self.sim = OrchardSim(make_orchard(options), self.sim_config)
+            self._orchard_key = options
         return self.sim
 
     def _obs(self) -> dict[str, np.ndarray]:
@@ -155,20 +120,15 @@ class OrchardRowEnv(gym.Env):
         return info
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Start a flight at the entrance of the row; see the class docstring for ``options``."""
+        """Start a flight at the entrance of the row; ``options``: `FlightConditions` fields."""
         super().reset(seed=seed)
-        options = dict(options or {})
-        unknown = set(options) - set(self.defaults)
-        if unknown:
-            raise ValueError(
-                f"unknown reset options {sorted(unknown)}; expected some of {sorted(self.defaults)}"
-            )
-        settings = {**self.defaults, **options}
-        self.settings = settings
-        sim = self._orchard(settings)
-        if settings["speed"] != sim.cfg.speed:
-            sim.cfg = dataclasses.replace(sim.cfg, speed=float(settings["speed"]))
-        sim.reset(int(settings["row"]), self.np_random)
+        try:
+            conditions = self.defaults.replace(**(options or {}))
+        except ValueError as exc:
+            raise OrchardNavError(f"reset options: {exc}") from exc
+        self.conditions = conditions
+        sim = self._orchard(conditions)
+        sim.reset(conditions.row, self.np_random, speed=conditions.speed, height=conditions.height)
         return self._obs(), self._info()
 
     def step(self, action):

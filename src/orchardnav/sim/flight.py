@@ -8,16 +8,15 @@ World ENU, body FLU, quaternions (w, x, y, z).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from orchardnav.keys import MAX_YAW_RATE_DEG
 from orchardnav.sim import constants as C
 from orchardnav.sim.camera import FrontCamera
+from orchardnav.sim.config import SimConfig
 from orchardnav.sim.control import (
-    ControlConfig,
     ControllerMemory,
     cascaded_control,
     euler_to_quat,
@@ -26,64 +25,8 @@ from orchardnav.sim.control import (
 from orchardnav.sim.disturbances import DisturbanceConfig, Disturbances
 from orchardnav.sim.geometry import ObstacleField, RowState, row_state
 from orchardnav.sim.scene import build_model
+from orchardnav.world.conditions import FlightConditions
 from orchardnav.world.spec import OrchardSpec
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """How the simulated drone flies."""
-
-    ctrl_hz: float = 30.0
-    """Control tick rate: camera frame and command, Hz (the paper's 30 Hz; 15 Hz selectable)."""
-    physics_hz: float = 240.0
-    """Physics rate, Hz; must be a whole multiple of ``ctrl_hz``."""
-    height: float = 1.8
-    """Height above the ground to hold, m (1.6–2.0 as in the paper)."""
-    speed: float = 0.6
-    """Forward speed to hold in the body frame, m/s."""
-    image_width: int = 128
-    """Camera image width, pixels."""
-    image_height: int = 128
-    """Camera image height, pixels."""
-    camera_pitch_deg: float = 5.0
-    """Downward tilt of the front camera, degrees."""
-    max_time_s: float | None = None
-    """Time limit of a flight, s; None: twice the time to fly the row at ``speed``, plus 20 s."""
-    max_yaw_rate_deg: float = MAX_YAW_RATE_DEG
-    """Yaw rate at command ±1, deg/s."""
-    disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
-    """Wind, imbalance, state noise."""
-    control: ControlConfig = field(default_factory=ControlConfig)
-    """Cascaded controller gains."""
-
-    def __post_init__(self) -> None:
-        if self.ctrl_hz <= 0 or self.physics_hz <= 0:
-            raise ValueError(f"rates must be > 0, got ctrl_hz={self.ctrl_hz}, physics_hz={self.physics_hz}")
-        ratio = self.physics_hz / self.ctrl_hz
-        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError(
-                f"physics_hz ({self.physics_hz}) must be a whole multiple of ctrl_hz ({self.ctrl_hz})"
-            )
-        if self.physics_hz < 200:
-            raise ValueError(f"physics_hz must be ≥ 200, got {self.physics_hz}")
-        if not 1.6 <= self.height <= 2.0:
-            raise ValueError(f"height must be in [1.6, 2.0] m, got {self.height}")
-        if not 0.0 < self.speed <= 3.0:
-            raise ValueError(f"speed must be in (0, 3] m/s, got {self.speed}")
-        if self.max_time_s is not None and self.max_time_s <= 0:
-            raise ValueError(f"max_time_s must be > 0, got {self.max_time_s}")
-        if not 0 < self.max_yaw_rate_deg <= 180:
-            raise ValueError(f"max_yaw_rate_deg must be in (0, 180], got {self.max_yaw_rate_deg}")
-
-    @property
-    def n_substeps(self) -> int:
-        """Physics steps per control tick."""
-        return round(self.physics_hz / self.ctrl_hz)
-
-    @property
-    def ctrl_dt(self) -> float:
-        """Control period, s."""
-        return 1.0 / self.ctrl_hz
 
 
 @dataclass(frozen=True)
@@ -131,6 +74,10 @@ class OrchardSim:
         self._dist = Disturbances(DisturbanceConfig.off(), np.random.default_rng(0))
         self.lane = 0
         self.lane_y = spec.lane_center_y(0)
+        self.speed = FlightConditions.speed
+        """Forward-speed setpoint of the current flight, body frame, m/s."""
+        self.height = FlightConditions.height
+        """Height setpoint of the current flight, m."""
         self.time = 0.0
         self.collided = False
         self.last_command = 0.0
@@ -141,7 +88,7 @@ class OrchardSim:
         """Time limit of a flight, s."""
         if self.cfg.max_time_s is not None:
             return self.cfg.max_time_s
-        return 2.0 * (self.spec.row_length - C.START_X) / self.cfg.speed + 20.0
+        return 2.0 * (self.spec.row_length - C.START_X) / self.speed + 20.0
 
     @property
     def end_x(self) -> float:
@@ -152,24 +99,28 @@ class OrchardSim:
         self,
         lane: int,
         rng: np.random.Generator,
+        speed: float = FlightConditions.speed,
+        height: float = FlightConditions.height,
         lateral_jitter: float = 0.3,
         yaw_jitter: float = math.radians(5.0),
     ) -> None:
-        """Put the drone at the start of flight row ``lane``, hovering, with a small random offset."""
+        """Put the drone at the start of flight row ``lane`` with a small random offset, moving
+        forward at ``speed`` (m/s) at ``height`` (m): the setpoints the cascaded control holds."""
         self.lane = lane
+        self.speed, self.height = float(speed), float(height)
         self.lane_y = self.spec.lane_center_y(lane)
         mujoco.mj_resetData(self.model, self.data)
         y = self.lane_y + rng.uniform(-lateral_jitter, lateral_jitter)
         yaw = rng.uniform(-yaw_jitter, yaw_jitter)
-        self.data.qpos[:3] = (C.START_X, y, self.cfg.height)
+        self.data.qpos[:3] = (C.START_X, y, self.height)
         self.data.qpos[3:7] = euler_to_quat(0.0, 0.0, yaw)
-        self.data.qvel[:3] = (self.cfg.speed * math.cos(yaw), self.cfg.speed * math.sin(yaw), 0.0)
+        self.data.qvel[:3] = (self.speed * math.cos(yaw), self.speed * math.sin(yaw), 0.0)
         hover = C.MASS * C.GRAVITY / 4.0
         self.data.act[:] = hover
         self.data.ctrl[:] = hover
         mujoco.mj_forward(self.model, self.data)
         self._memory = ControllerMemory()
-        self._dist = Disturbances(self.cfg.disturbances, rng)
+        self._dist = Disturbances(self.cfg.disturbances.for_weather(self.spec.weather), rng)
         self.time = 0.0
         self.collided = False
         self.last_command = 0.0
@@ -211,8 +162,8 @@ class OrchardSim:
                 vel,
                 (roll, pitch, yaw),
                 d.qvel[3:6],
-                cfg.height,
-                cfg.speed,
+                self.height,
+                self.speed,
                 yaw_rate,
             )
             d.xfrc_applied[self._body, :3] = self._dist.force_world(vel, yaw)

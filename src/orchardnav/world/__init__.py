@@ -1,5 +1,6 @@
 """Procedural orchards: layouts, species, seasons and light → an `OrchardSpec` (plain data)."""
 
+from orchardnav.world.conditions import FlightConditions
 from orchardnav.world.generate import OrchardOptions, make_orchard
 from orchardnav.world.presets import PRESETS, SPECIES
 from orchardnav.world.spec import SEASONS, TIMES_OF_DAY, WEATHERS, OrchardSpec
@@ -11,6 +12,7 @@ __all__ = [
     "SPECIES",
     "TIMES_OF_DAY",
     "WEATHERS",
+    "FlightConditions",
     "OrchardOptions",
     "OrchardSpec",
     "Track",

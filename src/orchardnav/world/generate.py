@@ -37,7 +37,7 @@ class OrchardOptions:
         preset: ``mixed``, ``walnut`` or ``almond``.
         season: one of ``SEASONS``; ``None`` takes the preset's default.
         time_of_day: one of ``TIMES_OF_DAY``.
-        weather: ``sunny`` or ``cloudy``.
+        weather: ``sunny``, ``cloudy`` or ``windy`` (lit as sunny; the gusts are the simulator's).
         seed: seeds every random choice of the layout.
         missing_rate: probability that a tree is missing, in [0, 1).
         protrude_rate: expected protruding branches per tree, ≥ 0.

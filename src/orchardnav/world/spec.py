@@ -16,7 +16,7 @@ from orchardnav.errors import OrchardNavError
 
 SEASONS = ("spring", "summer", "autumn", "winter")
 TIMES_OF_DAY = ("morning", "noon", "afternoon")
-WEATHERS = ("sunny", "cloudy")
+WEATHERS = ("sunny", "cloudy", "windy")
 
 
 @dataclass(frozen=True)

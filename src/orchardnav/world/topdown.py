@@ -24,13 +24,13 @@ class Track:
     """A flown path for the map.
 
     Attributes:
-        xy: (N, 2) positions in world ENU, m.
+        xy_world: (N, 2) positions in world ENU, m.
         pilot: (N,) True where the pilot was in control (drawn red).
         label: legend text.
         end_marker: drawn at the last point: ``"x"`` for a collision, ``""`` for none.
     """
 
-    xy: np.ndarray
+    xy_world: np.ndarray
     pilot: np.ndarray
     label: str = ""
     end_marker: str = ""
@@ -91,7 +91,7 @@ def draw_map(
                 )
         ax.add_patch(plt.Circle(tree.base, max(tree.trunk_radius, 0.08), color=tree.bark_rgba[:3], zorder=3))
     for track in tracks:
-        xy = np.asarray(track.xy)
+        xy = np.asarray(track.xy_world)
         if len(xy) == 0:
             continue
         pilot = np.asarray(track.pilot, dtype=bool)
