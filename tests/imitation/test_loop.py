@@ -8,8 +8,7 @@ import pytest
 from orchardnav.config import load_yaml
 from orchardnav.data.reader import FlightDataset
 from orchardnav.errors import OrchardNavError
-from orchardnav.keys import PILOT
-from orchardnav.train.dagger import (
+from orchardnav.imitation import (
     PROFILE_FILE,
     DaggerProfile,
     aggregate,
@@ -22,6 +21,7 @@ from orchardnav.train.dagger import (
     run_dagger,
     tiny_profile,
 )
+from orchardnav.keys import PILOT
 
 pytestmark = pytest.mark.filterwarnings("ignore:no validation set")
 
@@ -114,14 +114,14 @@ def test_profiles_plan_the_papers_scale():
     paper = paper_profile()
     specs0 = flight_specs(paper, 0, None)
     assert len(specs0) == 30 and sum("vae-only" not in s.tags for s in specs0) == 6
-    assert {s.row for s in specs0} == set(range(6))
-    assert {s.season for s in specs0} <= {"summer", "autumn", "winter"}
-    assert len({(s.season, s.time_of_day, s.weather) for s in specs0}) > 5
+    assert {s.conditions.row for s in specs0} == set(range(6))
+    assert {s.conditions.season for s in specs0} <= {"summer", "autumn", "winter"}
+    assert len({(s.conditions.season, s.conditions.time_of_day, s.conditions.weather) for s in specs0}) > 5
     specs1 = flight_specs(paper, 1, "run")
     assert len(specs1) == 6 and all(s.mode == "shared" for s in specs1)
     assert len({s.seed for s in specs0 + specs1}) == 36
     assert paper.iterations == 3 and quick_profile().iterations == 3
-    ticks_per_flight = (73.15 + 2.0) / paper.sim.speed * paper.sim.ctrl_hz
+    ticks_per_flight = (73.15 + 2.0) / paper.conditions.speed * paper.sim.ctrl_hz
     assert 100_000 < 30 * ticks_per_flight < 120_000  # ≈110k VAE images
     assert 20_000 < 6 * ticks_per_flight < 26_000  # ≈24k initial demonstrations
 
@@ -142,11 +142,13 @@ def test_flights_of_an_iteration_are_deterministic():
 def test_every_iteration_flies_the_same_flights_as_the_last():
     profile = quick_profile()
     by_iteration = [flight_specs(profile, k, "r") for k in (1, 2, 3, "final")]
-    fields = [[(s.row, s.season, s.time_of_day, s.weather, s.seed) for s in specs] for specs in by_iteration]
+    fields = [[(s.conditions, s.seed) for s in specs] for specs in by_iteration]
     assert all(f == fields[0] for f in fields)
     # Conditions vary across the rows: every season, and no (season, time, weather) twice.
-    assert {s.season for s in by_iteration[0]} == set(profile.seasons)
-    assert len({(s.season, s.time_of_day, s.weather) for s in by_iteration[0]}) == len(profile.rows)
+    assert {s.conditions.season for s in by_iteration[0]} == set(profile.seasons)
+    c = [s.conditions for s in by_iteration[0]]
+    conditions = {(x.season, x.time_of_day, x.weather) for x in c}
+    assert len(conditions) == len(profile.rows)
 
 
 def test_condition_plan_takes_the_seasons_in_turn():

@@ -76,14 +76,11 @@ def fly_training_rows_alone(env, agent, profile, seeds) -> np.ndarray:
     """Distance flown alone (m) on each of the profile's training rows, in the season, time of
     day and weather it was demonstrated in (new gusts and imbalance: ``seeds``, one a flight)."""
     from orchardnav.eval.rollout import fly_alone
-    from orchardnav.train.dagger import flight_specs
+    from orchardnav.imitation.plan import flight_specs
 
     demos = flight_specs(profile, 0, None)
     out = []
     for i, seed in enumerate(seeds):
         demo = demos[i % len(demos)]
-        opts = {"preset": profile.preset, "row": demo.row, "season": demo.season,
-                "time_of_day": demo.time_of_day, "weather": demo.weather,
-                "row_length": profile.row_length, "orchard_seed": profile.orchard_seed}
-        out.append(fly_alone(env, agent, seed, opts).distance)
+        out.append(fly_alone(env, agent, seed, demo.reset_options()).distance)
     return np.array(out)

@@ -1,11 +1,29 @@
-"""`orchardnav dagger`: the intervention-based imitation loop, and the demo built on it."""
+"""`orchardnav dagger`: the intervention-based imitation loop, and `orchardnav demo` built on it.
+
+A profile (``--profile``) sets the scale; its top-level settings and the shared flight
+conditions are flags generated from `imitation.DaggerProfile` (``--iterations``, ``--seed``,
+``--controller``, ``--speed``, …), so a flag and a profile key never disagree.
+"""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
+from typing import Any
 
 import typer
+
+from orchardnav.cli.flags import FlagStyle, build_config, command_with_flags, param
+from orchardnav.imitation.profile import PROFILES, DaggerProfile
+from orchardnav.models.registry import CONTROLLERS
+
+PROFILE_STYLE = FlagStyle(
+    unprefixed=("conditions",),
+    only=("controller", "iterations", "conditions", "demo_flights_per_row", "vae_flights_per_row",
+          "rollout_flights_per_row", "eval_flights_per_row", "retrain_vae", "seed"),
+    hidden=frozenset({("conditions", k) for k in ("row", "season", "time_of_day", "weather")}),
+)
+"""The loop's scale and seed, and what every flight shares (orchard, row length, speed, height);
+rows, seasons, light and weather are the profile's plan."""
 
 
 def _table(summary: dict) -> str:
@@ -22,23 +40,42 @@ def _table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def dagger(
-    workdir: Path = typer.Option(..., "--workdir", help="Folder of the run; rerun on it to continue."),
-    controller: str = typer.Option("vae", help="What learns: vae, ross2013, dronet, dronet-pretrained."),
-    iterations: int | None = typer.Option(None, help="Intervention iterations (profile's default: 3)."),
-    profile: str = typer.Option("quick", help="quick (2-core CPU, ≤ 20 min), paper (the paper's scale, "
-                                              "for a GPU machine) or tiny (seconds, for checks)."),
-    workers: int | None = typer.Option(None, help="Roll-out processes (default: the number of cores)."),
-    progress: bool = typer.Option(True, help="Show progress bars."),
-) -> None:
-    """Run HG-DAgger: pilot demonstrations, then N iterations of agent flights under the pilot's
-    watch; writes datasets, checkpoints, metrics JSON and maps per iteration into WORKDIR."""
-    from orchardnav.train.dagger import get_profile, run_dagger
+def run(workdir: Path, profile: DaggerProfile, workers: int | None, progress: bool) -> None:
+    """Run (or continue) the loop and print its table."""
+    from orchardnav.imitation.loop import run_dagger
 
-    prof = get_profile(profile, controller=controller, iterations=iterations)
-    summary = run_dagger(workdir, prof, workers=workers, progress=progress)
+    summary = run_dagger(workdir, profile, workers=workers, progress=progress)
     typer.echo(_table(summary))
     typer.echo(f"results: {Path(workdir).resolve()} (summary.json, intervention_rate.png, iter_*/maps/)")
+
+
+def _dagger(kw: dict[str, Any], values: dict[str, Any]) -> None:
+    from orchardnav.imitation.profile import get_profile
+
+    profile = build_config(DaggerProfile, None, values, get_profile(kw["profile"]), PROFILE_STYLE)
+    run(kw["workdir"], profile, kw["workers"], kw["progress"])
+
+
+_WORKERS = param("workers", int | None, typer.Option(
+    None, help="Roll-out processes (default: the number of cores)."))
+
+dagger = command_with_flags(
+    DaggerProfile,
+    [
+        param("workdir", Path,
+              typer.Option(..., "--workdir", help="Folder of the run; rerun on it to continue.")),
+        param("profile", str, typer.Option(
+            "quick", help=f"One of {', '.join(PROFILES)}: quick (2-core CPU, about 10 min), paper (the "
+                          "paper's scale, for a GPU machine), tiny (seconds, for checks).")),
+        _WORKERS,
+        param("progress", bool, typer.Option(True, help="Progress bars (on a terminal).")),
+    ],
+    _dagger,
+    "Run HG-DAgger: pilot demonstrations, then N iterations of agent flights under the pilot's "
+    f"watch; writes datasets, checkpoints, metrics JSON and maps per iteration into WORKDIR. "
+    f"Controllers: {', '.join(CONTROLLERS)}.",
+    PROFILE_STYLE,
+)
 
 
 def demo(
@@ -46,12 +83,6 @@ def demo(
     workers: int | None = typer.Option(None, help="Roll-out processes (default: the number of cores)."),
 ) -> None:
     """The imitation loop at the quick profile; prints the intervention rate per iteration."""
-    dagger(workdir=workdir, controller="vae", iterations=None, profile="quick", workers=workers,
-           progress=True)
+    from orchardnav.imitation.profile import get_profile
 
-
-def summary(workdir: Path = typer.Argument(..., help="A dagger workdir.")) -> None:
-    """Print a dagger workdir's summary (JSON)."""
-    from orchardnav.train.dagger import summarize
-
-    typer.echo(json.dumps(summarize(workdir), indent=1))
+    run(workdir, get_profile("quick"), workers, progress=True)

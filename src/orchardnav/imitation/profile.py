@@ -1,0 +1,177 @@
+"""`DaggerProfile`: the scale and settings of one run of the imitation loop, and the named ones.
+
+A profile is saved as ``profile.yaml`` in its workdir; a rerun must ask for the same one. The
+named profiles (`PROFILES`) are ``paper`` (the paper's scale, for a GPU), ``quick`` (a 2-core
+CPU, about ten minutes) and ``tiny`` (seconds, for tests); their measured results are in
+``docs/dagger.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from orchardnav.errors import OrchardNavError
+from orchardnav.keys import STATE_NAMES
+from orchardnav.models.policy import PolicyConfig
+from orchardnav.models.registry import CONTROLLERS
+from orchardnav.models.vae import VAEConfig
+from orchardnav.pilot.shared_control import PilotConfig
+from orchardnav.sim.config import SimConfig
+from orchardnav.train.policy import PolicyTrainConfig
+from orchardnav.train.trainer import TrainerConfig
+from orchardnav.train.vae import VAETrainConfig
+from orchardnav.world.conditions import FlightConditions
+
+
+@dataclass(frozen=True)
+class DaggerProfile:
+    """Scale and settings of one run of the imitation loop (saved as ``profile.yaml``)."""
+
+    name: str = "paper"
+    """Profile name (for reports)."""
+    controller: str = "vae"
+    """What learns: ``vae`` (VAE + latent policy) or a baseline (its default config)."""
+    iterations: int = 3
+    """Intervention iterations after the initial demonstrations (paper: 3)."""
+    conditions: FlightConditions = field(default_factory=FlightConditions)
+    """What every flight shares: the orchard (paper: the mixed-species one), its layout seed,
+    row length, speed and height. Row, season, time of day and weather are set per flight from
+    the fields below."""
+    rows: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
+    """Training rows (paper: six)."""
+    seasons: tuple[str, ...] = ("summer", "autumn", "winter")
+    """Seasons the flights are drawn from (paper: summer, autumn, winter)."""
+    times_of_day: tuple[str, ...] = ("morning", "noon", "afternoon")
+    """Times of day drawn from."""
+    weathers: tuple[str, ...] = ("sunny", "cloudy")
+    """Weathers drawn from."""
+    demo_flights_per_row: int = 1
+    """Iteration 0: pilot flights per row whose ticks are the initial demonstrations."""
+    vae_flights_per_row: int = 4
+    """Iteration 0: further pilot flights per row that feed the VAE only."""
+    rollout_flights_per_row: int = 1
+    """Iterations ≥ 1: agent flights per row under the pilot's watch."""
+    eval_flights_per_row: int = 1
+    """After the last iteration: flights per row of the final policy (not aggregated); 0: none."""
+    retrain_vae: bool = False
+    """Refit the VAE on all frames every iteration (the paper fits it once)."""
+    seed: int = 0
+    """Seeds every flight and fit."""
+    sim: SimConfig = field(default_factory=SimConfig)
+    """The simulated drone and camera."""
+    pilot: PilotConfig = field(default_factory=PilotConfig)
+    """The simulated pilot."""
+    vae: VAETrainConfig = field(default_factory=VAETrainConfig)
+    """How the VAE is fitted."""
+    policy: PolicyTrainConfig = field(default_factory=PolicyTrainConfig)
+    """How the policy is fitted."""
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.iterations < 0:
+            raise ValueError(f"iterations must be ≥ 0, got {self.iterations}")
+        if not self.rows or min(self.rows) < 0:
+            raise ValueError(f"rows must be one or more lane indices ≥ 0, got {self.rows}")
+        if self.demo_flights_per_row < 1:
+            raise ValueError(f"demo_flights_per_row must be ≥ 1, got {self.demo_flights_per_row}")
+        for name in ("vae_flights_per_row", "eval_flights_per_row"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be ≥ 0, got {getattr(self, name)}")
+        if self.rollout_flights_per_row < 1:
+            raise ValueError(f"rollout_flights_per_row must be ≥ 1, got {self.rollout_flights_per_row}")
+        if not (self.seasons and self.times_of_day and self.weathers):
+            raise ValueError("seasons, times_of_day and weathers must each name at least one")
+        for s in self.seasons:  # every planned flight's conditions must be valid
+            for t in self.times_of_day:
+                for w in self.weathers:
+                    self.conditions.replace(season=s, time_of_day=t, weather=w)
+        if self.vae.model.image_size > min(self.sim.image_width, self.sim.image_height):
+            raise ValueError(
+                f"the VAE's image_size ({self.vae.model.image_size}) exceeds the camera image "
+                f"({self.sim.image_width}×{self.sim.image_height})"
+            )
+
+
+# The policy sees the state without its yaw rate. In simulation the pilot's sticks are smooth,
+# so the yaw rate is the last command, lagged: on the pilot's ticks it alone explains R² ≈ 0.97
+# of the command (ridge regression, quick profile). A policy given it learns to keep turning the
+# way it turns (the "copycat" failure of imitation from observation histories) and flies worse
+# than a constant command; without it, the steering must come from the camera.
+POLICY_STATE = tuple(name for name in STATE_NAMES if name != "yaw_rate")
+
+
+def paper_profile() -> DaggerProfile:
+    """The paper's scale: 30 pilot flights of the six 73 m rows, six of them the initial
+    demonstrations, three iterations, 128×128 frames. Meant for a GPU."""
+    return DaggerProfile(
+        name="paper",
+        pilot=PilotConfig(),
+        policy=PolicyTrainConfig(model=PolicyConfig(state_inputs=POLICY_STATE)),
+    )
+
+
+def quick_profile() -> DaggerProfile:
+    """Scaled down for a 2-core CPU: 20 m rows, one pilot flight per row, a 64×64 camera and a
+    small VAE (latent 128, 30 epochs). The policy reads the latent mean: the posterior of a
+    briefly trained VAE is close to the prior, so a sampled z is mostly noise. β is the paper's
+    3 scaled by the pixel count (64² / 128²): the reconstruction term is summed over pixels, so
+    on smaller frames the paper's β weighs the KL term more and the latent collapses
+    (``docs/dagger.md`` has the measurements)."""
+    trainer = TrainerConfig(epochs=30, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
+    return DaggerProfile(
+        name="quick",
+        conditions=FlightConditions(row_length=20.0),
+        demo_flights_per_row=1,
+        vae_flights_per_row=0,
+        sim=SimConfig(image_width=64, image_height=64),
+        pilot=PilotConfig(),
+        vae=VAETrainConfig(
+            model=VAEConfig(image_size=64, latent_dim=128, channels=(16, 32, 64, 128, 128)),
+            beta=3.0 * (64 / 128) ** 2,
+            trainer=trainer,
+            recon_grid=8,
+        ),
+        policy=PolicyTrainConfig(
+            model=PolicyConfig(hidden=(256, 256), latent_dim=128, state_inputs=POLICY_STATE),
+            trainer=dataclasses.replace(trainer, epochs=30, batch_size=128, patience=5),
+            sample_latent=False,
+        ),
+    )
+
+
+def tiny_profile() -> DaggerProfile:
+    """One short row, one iteration, tiny networks: the loop end to end in seconds (tests)."""
+    trainer = TrainerConfig(epochs=1, batch_size=16, lr=1e-3, patience=0, device="cpu", progress=False,
+                            val_fraction=0.0)
+    return DaggerProfile(
+        name="tiny",
+        iterations=1,
+        conditions=FlightConditions(row_length=6.0),
+        rows=(2,),
+        seasons=("summer",),
+        demo_flights_per_row=1,
+        vae_flights_per_row=0,
+        eval_flights_per_row=0,
+        sim=SimConfig(image_width=32, image_height=32, max_time_s=12.0),
+        pilot=PilotConfig(),
+        vae=VAETrainConfig(model=VAEConfig(image_size=32, latent_dim=8, channels=(4, 8, 8, 8, 8)),
+                           trainer=trainer, recon_grid=0),
+        policy=PolicyTrainConfig(model=PolicyConfig(hidden=(16, 16)), trainer=trainer),
+    )
+
+
+PROFILES = {"paper": paper_profile, "quick": quick_profile, "tiny": tiny_profile}
+"""Named profiles (factories)."""
+
+
+def get_profile(name: str, **overrides: Any) -> DaggerProfile:
+    """Profile ``name`` with top-level fields replaced (``iterations=…``, ``controller=…``)."""
+    if name not in PROFILES:
+        raise OrchardNavError(f"unknown profile {name!r}; expected one of {sorted(PROFILES)}")
+    try:
+        return dataclasses.replace(PROFILES[name](), **{k: v for k, v in overrides.items() if v is not None})
+    except (TypeError, ValueError, OrchardNavError) as exc:
+        raise OrchardNavError(f"profile {name!r}: {exc}") from exc

@@ -1,0 +1,127 @@
+"""Every command of the README's CLI table on tiny settings: it exits 0 and writes what it says.
+
+(`world`, `data` and `train` have their own CLI tests beside their packages.)
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from orchardnav.cli.main import app
+
+pytestmark = pytest.mark.filterwarnings("ignore:no validation set")
+runner = CliRunner()
+TINY_FLIGHT = ["--row-length", "6", "--image-width", "32", "--image-height", "32", "--max-time-s", "12"]
+
+
+def invoke(*args: str) -> str:
+    res = runner.invoke(app, list(args), env={"COLUMNS": "250"})
+    assert res.exit_code == 0, res.output
+    return res.output
+
+
+@pytest.fixture(scope="module")
+def tiny_workdir(tmp_path_factory) -> Path:
+    workdir = tmp_path_factory.mktemp("cli") / "w"
+    out = invoke("dagger", "--workdir", str(workdir), "--profile", "tiny", "--workers", "1", "--no-progress")
+    assert "interv. rate" in out and (workdir / "summary.json").is_file()
+    return workdir
+
+
+def test_dagger_tiny_writes_a_finished_workdir(tiny_workdir) -> None:
+    summary = json.loads((tiny_workdir / "summary.json").read_text())
+    assert [r["iteration"] for r in summary["iterations"]] == [0, 1]
+    assert (tiny_workdir / "iter_1" / "policy" / "model.safetensors").is_file()
+    assert (tiny_workdir / "intervention_rate.png").is_file()
+
+
+def test_dagger_flags_come_from_the_profile(tmp_path) -> None:
+    out = invoke("dagger", "--help")
+    for flag in ("--iterations", "--seed", "--controller", "--speed", "--height", "--row-length",
+                 "--rollout-flights-per-row"):
+        assert flag in out, flag
+    res = _cli("dagger", "--workdir", str(tmp_path / "w"), "--profile", "tiny", "--controller", "nope")
+    assert res.returncode == 2 and "controller must be one of" in res.stderr, res.stderr
+    assert not (tmp_path / "w").exists()
+
+
+@pytest.mark.parametrize("where", [["--rows", "6"], ["--preset", "walnut", "--rows", "1"]])
+def test_eval_fly_unseen_rows_and_the_walnut_orchard(tiny_workdir, tmp_path, where) -> None:
+    out_dir = tmp_path / "eval"
+    out = invoke("eval", "fly", "--controller", str(tiny_workdir / "iter_1" / "policy"), "--out",
+                 str(out_dir), *where, "--workers", "1", *TINY_FLIGHT)
+    assert "intervention_rate" in out
+    doc = json.loads((out_dir / "metrics.json").read_text())
+    assert doc["conditions"]["preset"] == ("walnut" if "walnut" in where else "mixed")
+    assert [f["row"] for f in doc["flights"]] == [int(where[-1])]
+    assert len(list((out_dir / "maps").glob("*.png"))) == 1
+
+
+def test_eval_plots_and_ttest(tiny_workdir, tmp_path) -> None:
+    (tiny_workdir / "intervention_rate.png").unlink()
+    out = invoke("eval", "plots", str(tiny_workdir))
+    assert "intervention_rate.png" in out and (tiny_workdir / "intervention_rate.png").is_file()
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps({"rollouts": {"intervention_rates": [0.30, 0.40, 0.35, 0.32]}}))
+    b.write_text(json.dumps({"rollouts": {"intervention_rates": [0.05, 0.10, 0.08, 0.06]}}))
+    res = json.loads(invoke("eval", "ttest", str(a), str(b)).strip().splitlines()[-1])
+    assert res["p"] < 0.01
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "orchardnav.cli.main", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_eval_ttest_bad_files_are_one_line(tiny_workdir, tmp_path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    demo = tiny_workdir / "iter_0" / "metrics.json"  # pilot flights only: no rollouts
+    for a in (tmp_path / "missing.json", bad, demo):
+        res = _cli("eval", "ttest", str(a), str(tiny_workdir / "iter_1" / "metrics.json"))
+        assert res.returncode == 2, res.stderr
+        assert res.stderr.strip().count("\n") == 0 and str(a) in res.stderr
+
+
+def test_sim_expert_flies_a_short_row(tmp_path) -> None:
+    out = invoke("sim", "expert", "--out", str(tmp_path), "--presets", "walnut", "--row", "1",
+                 "--frames", "2", "--weather", "windy", *TINY_FLIGHT)
+    assert "walnut" in out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["row"] == 1 and summary["conditions"]["weather"] == "windy"
+    assert (tmp_path / "walnut_frames.png").is_file() and (tmp_path / "walnut_map.png").is_file()
+
+
+def test_demo_runs_the_quick_profile(monkeypatch, tmp_path) -> None:
+    import orchardnav.imitation.loop as loop
+
+    seen = {}
+
+    def fake(workdir, profile, workers=None, progress=True):
+        seen.update(workdir=workdir, profile=profile.name)
+        return {"iterations": []}
+
+    monkeypatch.setattr(loop, "run_dagger", fake)
+    invoke("demo", "--workdir", str(tmp_path / "d"))
+    assert seen == {"workdir": tmp_path / "d", "profile": "quick"}
+
+
+def test_bench_sim_and_data_print_one_json_line(tmp_path) -> None:
+    sim = json.loads(invoke("bench", "sim", "--json", "--ticks", "5", "--ticks-large", "2"))
+    assert sim["frames_per_s"] > 0 and sim["gl_backend"]
+    data = json.loads(invoke("bench", "data", "--json", "--record-ticks", "5", "--loader-samples", "32",
+                             "--batch-size", "8", "--size", "32"))
+    assert data["recorder_ticks_per_s"] > 0 and data["loader_samples_per_s"] > 0
+
+
+def test_every_command_has_help() -> None:
+    for args in (["world", "make"], ["world", "map"], ["sim", "expert"], ["eval", "fly"], ["eval", "plots"],
+                 ["eval", "ttest"], ["dagger"], ["demo"], ["bench", "sim"], ["bench", "data"],
+                 ["bench", "train"]):
+        assert "Usage" in invoke(*args, "--help"), args
