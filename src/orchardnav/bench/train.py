@@ -11,7 +11,14 @@ from typing import Any
 
 import torch
 
+from orchardnav.data.torch import Sample
 from orchardnav.keys import STATE_DIM
+from orchardnav.models.policy import LatentPolicy, PolicyConfig
+from orchardnav.models.vae import VAE, VAEConfig
+from orchardnav.models.vae_controller import VAEController
+from orchardnav.train.policy import PolicyTask, PolicyTrainConfig
+from orchardnav.train.trainer import Trainer, TrainerConfig
+from orchardnav.train.vae import VAETask, VAETrainConfig
 
 
 def _sync(device: torch.device) -> None:
@@ -63,12 +70,6 @@ def bench_train(
 
     from torch.utils.data import TensorDataset
 
-    from orchardnav.models.policy import LatentPolicy, PolicyConfig
-    from orchardnav.models.vae import VAE, VAEConfig
-    from orchardnav.models.vae_controller import VAEController
-    from orchardnav.train.policy import PolicyTask, PolicyTrainConfig
-    from orchardnav.train.trainer import Trainer, TrainerConfig
-    from orchardnav.train.vae import VAETask, VAETrainConfig
 
     if threads:
         torch.set_num_threads(threads)
@@ -106,8 +107,6 @@ def bench_train(
                 batch_fn = lambda lat=lat: lat  # noqa: E731
                 steps = policy_steps
             else:
-                from orchardnav.data.torch import Sample
-
                 smp = Sample(
                     torch.randint(0, 256, (b, 3, image_size, image_size), dtype=torch.uint8),
                     torch.randn(b, STATE_DIM), torch.rand(b) * 2 - 1,

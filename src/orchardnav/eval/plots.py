@@ -13,12 +13,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from orchardnav.eval.rollout import FlightResult  # noqa: E402
+from orchardnav.world.generate import make_orchard
+from orchardnav.world.topdown import Track, save_map
 
 
 def flight_map(result: FlightResult, path: str | Path) -> Path:
     """Top-down map of one flight: the orchard it flew, the pilot's segments red, the agent's cyan."""
-    from orchardnav.world.generate import make_orchard
-    from orchardnav.world.topdown import Track, save_map
 
     s = result.spec
     spec = make_orchard(s.conditions.orchard_options())

@@ -23,8 +23,14 @@ from typing import Any
 import numpy as np
 
 from orchardnav.config import from_dict, to_dict
+from orchardnav.data.recorder import Recorder
+from orchardnav.data.schema import EpisodeMeta
+from orchardnav.eval.metrics import flight_metrics
+from orchardnav.models.registry import load_controller
 from orchardnav.pilot.shared_control import FlightLog, PilotConfig, SimulatedPilot, fly
+from orchardnav.progress import interactive, progress_bar
 from orchardnav.sim.config import SimConfig
+from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.world.conditions import FlightConditions
 
 log = logging.getLogger(__name__)
@@ -106,7 +112,6 @@ _CONTROLLERS: dict[str, Any] = {}
 
 
 def _env(sim_cfg: SimConfig):
-    from orchardnav.sim.env import OrchardRowEnv
 
     key = json.dumps(to_dict(sim_cfg), sort_keys=True)
     if key not in _ENV:
@@ -118,7 +123,6 @@ def _env(sim_cfg: SimConfig):
 
 
 def _controller(run_dir: str):
-    from orchardnav.models.registry import load_controller
 
     path = str(Path(run_dir).resolve())
     stamp = os.stat(Path(path) / "model.safetensors").st_mtime_ns
@@ -135,9 +139,6 @@ def fly_alone(env, agent, seed: int, options: dict[str, Any], on_tick=None) -> F
 
 def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResult:
     """Fly one flight in this process, record it, and write its result files."""
-    from orchardnav.data.recorder import Recorder
-    from orchardnav.data.schema import EpisodeMeta
-    from orchardnav.eval.metrics import flight_metrics
 
     out_dir = Path(out_dir)
     done = load_result(out_dir, spec.key)
@@ -220,10 +221,13 @@ def load_result(out_dir: Path, key: str) -> FlightResult | None:
 
 
 def _init_worker() -> None:
+    """One torch thread per worker: a worker is one core's renderer and controller.
+
+    (MuJoCo's GL backend needs nothing here: the parent chose it in ``orchardnav.sim`` and the
+    spawned worker inherits its environment.)
+    """
     import torch
 
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     torch.set_num_threads(1)
 
 
@@ -235,6 +239,16 @@ def _work(args: tuple[FlightSpec, RolloutConfig, str]) -> FlightResult:
 def default_workers() -> int:
     """One worker per core (a renderer takes one core)."""
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+def _done(result: FlightResult, bar: Any) -> None:
+    """Count a finished flight: on the bar on a terminal, else as one log line."""
+    bar.update()
+    if not interactive():
+        m = result.metrics
+        rate = m.get("intervention_rate")
+        log.info("flight %s: %s after %.1f m%s", result.spec.key, m["outcome"], m["distance_m"],
+                 "" if rate is None else f", {100 * rate:.1f} % pilot")
 
 
 def run_flights(
@@ -257,7 +271,6 @@ def run_flights(
     Returns:
         The results in the order of ``specs``.
     """
-    from orchardnav.progress import progress_bar
 
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
@@ -280,7 +293,7 @@ def run_flights(
         if todo and (workers == 1 or len(todo) == 1):
             for s in todo:
                 results[s.key] = fly_spec(s, cfg, out_dir)
-                bar.update()
+                _done(results[s.key], bar)
         elif todo:
             import multiprocessing as mp
 
@@ -288,7 +301,7 @@ def run_flights(
             with ctx.Pool(min(workers, len(todo)), initializer=_init_worker) as pool:
                 for r in pool.imap_unordered(_work, [(s, cfg, str(out_dir)) for s in todo]):
                     results[r.spec.key] = r
-                    bar.update()
+                    _done(r, bar)
     finally:
         bar.close()
     return [results[k] for k in keys]

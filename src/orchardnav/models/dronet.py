@@ -36,9 +36,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from orchardnav.config import from_dict
+from orchardnav.data.cache import resize_frame
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE
 from orchardnav.models.checkpoint import WEIGHTS_FILE, config_of, load_weights, read_run_config
+from orchardnav.models.vae import resize_images
 
 NAME = "dronet"
 """Registry name of the retrained ResNet-8 (128×128 RGB, tanh yaw-rate output)."""
@@ -252,7 +254,6 @@ class DroNet(nn.Module):
         x = x.float() / 255.0 if x.dtype == torch.uint8 else x.float()
         if self.cfg.input_mode == GRAY:
             return dronet_gray_input(x, self.cfg.image_size)
-        from orchardnav.models.vae import resize_images
 
         return resize_images(x, self.cfg.image_size)
 
@@ -323,7 +324,6 @@ class DroNetController:
     @torch.no_grad()
     def predict(self, obs: Mapping[str, np.ndarray]) -> DroNetOutput:
         """The raw network outputs for this tick's frame, each (1,)."""
-        from orchardnav.data.cache import resize_frame
 
         if self.model.training:
             self.model.eval()

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from orchardnav.data.cache import resize_frame
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE
 from orchardnav.models.checkpoint import WEIGHTS_FILE, config_of, load_weights, read_run_config
@@ -181,7 +182,6 @@ def prepare_frame(image: np.ndarray, size: int) -> np.ndarray:
         )
     if image.shape[:2] == (size, size):
         return image
-    from orchardnav.data.cache import resize_frame
 
     return np.ascontiguousarray(resize_frame(image, size).transpose(1, 2, 0))
 

@@ -21,6 +21,7 @@ from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot
 from orchardnav.sim import constants as C
 from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.sim.flight import OrchardSim
+from orchardnav.sim.geometry import RowState
 from orchardnav.tick import Tick
 
 
@@ -107,7 +108,6 @@ class SimulatedPilot:
 
     def wants_control(self, info: dict[str, Any], speed: float) -> bool:
         """Watch one tick (``info`` from the env); True while the pilot flies."""
-        from orchardnav.sim.geometry import RowState
 
         row = RowState(**{k: info[k] for k in RowState.__dataclass_fields__})
         return self.watch.update(row, speed)

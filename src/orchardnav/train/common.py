@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from orchardnav.config import from_dict, to_dict
+from orchardnav.data.reader import FlightDataset
+from orchardnav.data.torch import Demonstrations, split_episodes
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, PILOT
 from orchardnav.models.checkpoint import (
@@ -39,7 +41,6 @@ perturbed) or ``command`` (what flew)."""
 
 def open_dataset(data: Any) -> Any:
     """A `FlightDataset` from a path, or ``data`` itself if it already is one."""
-    from orchardnav.data.reader import FlightDataset
 
     if isinstance(data, FlightDataset):
         return data
@@ -48,7 +49,6 @@ def open_dataset(data: Any) -> Any:
 
 def split(ds: Any, val_fraction: float, seed: int, episodes: Any = None) -> tuple[list, list]:
     """Train/validation episode ids (by episode, never by tick: neighbours are near copies)."""
-    from orchardnav.data.torch import split_episodes
 
     return split_episodes(ds, val_fraction=val_fraction, seed=seed, episodes=episodes)
 
@@ -83,7 +83,6 @@ def load_demonstrations(
         cache_dir: where the resized-frame cache lives (None: inside the dataset).
         progress: show a progress bar while the cache fills.
     """
-    from orchardnav.data.torch import Demonstrations
 
     check_selection(controlled_by, label)
     return Demonstrations(

@@ -36,6 +36,7 @@ from orchardnav.models.dronet import (
     PretrainedDroNetConfig,
     SteeringMap,
 )
+from orchardnav.models.keras_dronet import WEIGHTS_ENV, load_keras_dronet
 from orchardnav.train.common import (
     check_selection,
     finish_run,
@@ -152,7 +153,6 @@ def train_dronet(
         ``out_dir``; ``load_controller(out_dir)`` flies the weights with the lowest
         validation loss (the converted weights when not fine-tuned).
     """
-    from orchardnav.models.keras_dronet import WEIGHTS_ENV, load_keras_dronet
 
     cfg = cfg or DroNetTrainConfig()
     out_dir = Path(out_dir)

@@ -36,6 +36,7 @@ from orchardnav.models.policy import LatentPolicy, PolicyConfig, policy_loss
 from orchardnav.models.registry import load_model
 from orchardnav.models.vae import VAE, reparameterize, to_model_range
 from orchardnav.models.vae_controller import NAME, VAEController, VAEControllerConfig
+from orchardnav.progress import progress_bar
 from orchardnav.train.common import (
     check_selection,
     finish_run,
@@ -44,7 +45,7 @@ from orchardnav.train.common import (
     split,
     start_run,
 )
-from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask, resolve_device
+from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask, amp_dtype, resolve_device
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +119,6 @@ def encode_demonstrations(
     progress: bool = False,
 ) -> LatentSet:
     """μ, log σ² of every demonstration frame (and of its mirror image when ``mirror``)."""
-    from orchardnav.progress import progress_bar
 
     encoder.eval()
     mus, logvars, states, commands = [], [], [], []
@@ -285,8 +285,6 @@ def train_policy(
     train_set: Dataset = train_demos
     val_set: Dataset | None = val_demos
     if cfg.precompute_latents:
-        from orchardnav.train.trainer import amp_dtype
-
         amp = amp_dtype(device, tcfg.amp)
         workers = max(tcfg.num_workers, 0)
         train_set = encode_demonstrations(ctrl.encoder, train_demos, device, mirror,

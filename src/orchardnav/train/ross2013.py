@@ -30,6 +30,7 @@ from orchardnav.keys import PILOT
 from orchardnav.models.checkpoint import WEIGHTS_FILE, Provenance, RunConfig, save_weights
 from orchardnav.models.features import sequence_features
 from orchardnav.models.ross2013 import NAME, Ross2013Config, Ross2013Model, fit_ridge
+from orchardnav.progress import progress_bar
 from orchardnav.train.common import (
     check_selection,
     finish_run,
@@ -94,7 +95,6 @@ def demonstration_features(
     Returns:
         (features float32 (N, D), episode id (N,)).
     """
-    from orchardnav.progress import progress_bar
 
     if demos.size != cfg.features.image_size:
         raise ValueError(

@@ -18,6 +18,7 @@ import torch
 
 from orchardnav.config import to_dict
 from orchardnav.data.augment import AugmentConfig, augment_batch
+from orchardnav.data.torch import ImageFrames
 from orchardnav.models.checkpoint import WEIGHTS_FILE, Provenance, RunConfig, save_weights
 from orchardnav.models.vae import VAE, VAEConfig, to_model_range, vae_losses
 from orchardnav.train.common import finish_run, open_dataset, split, start_run
@@ -124,7 +125,6 @@ def train_vae(
     Returns:
         ``out_dir``; its ``model.safetensors`` is the VAE with the lowest validation loss.
     """
-    from orchardnav.data.torch import ImageFrames
 
     cfg = cfg or VAETrainConfig()
     out_dir = Path(out_dir)
