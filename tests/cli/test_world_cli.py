@@ -36,6 +36,6 @@ def test_bad_preset_is_one_line_exit_2(tmp_path):
     )
     assert res.returncode == 2
     assert res.stderr.strip().splitlines() == [
-        "orchardnav: error: preset 'apple' unknown; expected one of ['almond', 'mixed', 'walnut']"
+        "orchardnav: error: --preset: preset 'apple' unknown; expected one of ['almond', 'mixed', 'walnut']"
     ]
     assert not (tmp_path / "o.json").exists()

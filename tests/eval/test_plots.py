@@ -7,6 +7,7 @@ import numpy as np
 from orchardnav.eval.metrics import command_histogram, flight_metrics, pooled_metrics
 from orchardnav.eval.plots import command_histograms, flight_map, intervention_boxplot
 from orchardnav.eval.rollout import FlightResult, FlightSpec, load_result, save_result
+from orchardnav.world.conditions import FlightConditions
 
 
 def _doc(it, rates):
@@ -26,7 +27,8 @@ def test_boxplot_and_histograms_from_metrics_json(tmp_path):
 
 
 def test_flight_result_round_trip_and_map(tmp_path):
-    spec = FlightSpec(key="it1-r2-0", controller="runs/x", row=2, row_length=10.0)
+    spec = FlightSpec(key="it1-r2-0", controller="runs/x",
+                      conditions=FlightConditions(row=2, row_length=10.0))
     xy = np.c_[np.linspace(-2, 10, 50), np.full(50, 9.15)]
     pilot = np.arange(50) > 30
     res = FlightResult(spec, {**flight_metrics(xy[:, 0], pilot, "complete")}, xy, pilot, np.zeros(50))

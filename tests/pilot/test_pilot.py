@@ -106,7 +106,7 @@ def test_shared_control_pilot_rescues_a_straight_flyer():
     assert log.outcome == "complete"
     assert log.interventions >= 1 and 0 < log.pilot_ticks < log.ticks
     assert len(ticks) == log.ticks
-    assert {t["controlled_by"] for t in ticks} == {"agent", "pilot"}
+    assert {t.controlled_by for t in ticks} == {"agent", "pilot"}
 
 
 def _demonstration(std: float, seed: int) -> tuple[np.ndarray, np.ndarray, object]:
@@ -116,8 +116,8 @@ def _demonstration(std: float, seed: int) -> tuple[np.ndarray, np.ndarray, objec
     log = fly(env, None, SimulatedPilot(cfg, seed=seed), seed=seed,
               options={"row": 2, "row_length": 20.0}, on_tick=ticks.append)
     env.close()
-    flown = np.array([t["command"] for t in ticks])
-    meant = np.array([t["pilot_command"] for t in ticks])
+    flown = np.array([t.command for t in ticks])
+    meant = np.array([t.pilot_command for t in ticks])
     return flown, meant, log
 
 

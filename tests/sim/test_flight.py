@@ -87,7 +87,8 @@ def test_imbalance_makes_it_drift_sideways():
 
 
 @pytest.mark.parametrize(
-    "bad", [{"physics_hz": 250.0}, {"height": 2.5}, {"speed": 0.0}, {"physics_hz": 150.0, "ctrl_hz": 15.0}]
+    "bad", [{"physics_hz": 250.0}, {"max_time_s": 0.0}, {"max_yaw_rate_deg": 0.0},
+            {"physics_hz": 150.0, "ctrl_hz": 15.0}]
 )
 def test_bad_config_rejected(bad):
     with pytest.raises(ValueError):

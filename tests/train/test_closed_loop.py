@@ -11,7 +11,8 @@ import pytest
 from train_helpers import fly_training_rows_alone
 
 from orchardnav.controller import ConstantController
-from orchardnav.imitation import aggregate, fit, quick_profile, roll_out, vae_run_for
+from orchardnav.imitation import aggregate, fit, quick_profile, roll_out
+from orchardnav.imitation.steps import vae_run_for
 from orchardnav.models.registry import load_controller
 
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore:no validation set")]

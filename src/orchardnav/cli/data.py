@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import typer
 
+from orchardnav.cli.flags import FlagStyle, build_config, command_with_flags, param
+from orchardnav.data.rosbag import RosbagTopics
 from orchardnav.errors import OrchardNavError
 
 app = typer.Typer(help="Flight datasets: import, inspect, merge, export.", no_args_is_help=True)
@@ -45,44 +48,39 @@ def import_neptune_cmd(
     typer.echo(f"imported {n} flight(s) into {dst}")
 
 
-@import_app.command("rosbag")
-def import_rosbag_cmd(
-    paths: list[Path] = typer.Argument(..., help="BAG… DST: ROS 1 .bag files or ROS 2 bag "
-                                                 "folders, then the dataset directory."),
-    append: bool = _APPEND,
-    iteration: int = typer.Option(0, help="Imitation iteration of every bag."),
-    tag: list[str] | None = _TAG,
-    image_topic: str = typer.Option("/d435i/color/image_raw/compressed",
-                                    help="Camera topic (CompressedImage or Image)."),
-    pose_topic: str = typer.Option("/mavros/local_position/pose", help="PoseStamped topic."),
-    velocity_topic: str = typer.Option("/mavros/local_position/velocity_body",
-                                       help="Body-frame TwistStamped topic."),
-    rc_topic: str = typer.Option("/mavros/rc/in", help="RCIn topic."),
-    setpoint_topic: str = typer.Option("/mavros/setpoint_raw/local",
-                                       help="PositionTarget topic (yaw_rate)."),
-    height_topic: str | None = typer.Option(
-        None, help="Height topic (Range or Float64); default: the pose's z."),
-    rc_channel: int = typer.Option(7, help="RC channel of the agent/pilot switch, 1-based."),
-    rc_agent_above_us: int = typer.Option(1500, help="Agent in control above this, µs."),
-    image_time_offset: float = typer.Option(0.0, help="Added to camera stamps, s."),
-    codec: str | None = typer.Option(
-        None, help="Frame codec: jpeg, png or raw (default: keep compressed frames)."),
-    progress: bool = typer.Option(True, help="Show progress bars."),
-) -> None:
-    """Import ROS 1/2 bags with MAVROS topics, one episode per bag."""
-    from orchardnav.data.rosbag import RosbagTopics, import_rosbags
+TOPIC_STYLE = FlagStyle(rename=(
+    ("image", "image_topic"), ("pose", "pose_topic"), ("velocity", "velocity_topic"), ("rc", "rc_topic"),
+    ("setpoint", "setpoint_topic"), ("height", "height_topic"), ("image_time_offset_s", "image_time_offset"),
+))
+"""`RosbagTopics`' fields as ``--image-topic``, ``--pose-topic``, …, ``--rc-channel``."""
 
-    bags, dst = _split_dst(paths, "import rosbag")
-    try:
-        topics = RosbagTopics(
-            image=image_topic, pose=pose_topic, velocity=velocity_topic, rc=rc_topic,
-            setpoint=setpoint_topic, height=height_topic, rc_channel=rc_channel,
-            rc_agent_above_us=rc_agent_above_us, image_time_offset_s=image_time_offset)
-    except ValueError as exc:
-        raise OrchardNavError(str(exc)) from exc
-    n = import_rosbags(bags, dst, topics=topics, append=append, iteration=iteration,
-                       tags=tuple(tag or ()), codec=codec, progress=progress)
+
+def _import_rosbag(kw: dict[str, Any], values: dict[str, Any]) -> None:
+    from orchardnav.data.rosbag import import_rosbags
+
+    bags, dst = _split_dst(kw["paths"], "import rosbag")
+    topics = build_config(RosbagTopics, None, values, style=TOPIC_STYLE)
+    n = import_rosbags(bags, dst, topics=topics, append=kw["append"], iteration=kw["iteration"],
+                       tags=tuple(kw["tag"] or ()), codec=kw["codec"], progress=kw["progress"])
     typer.echo(f"imported {n} bag(s) into {dst}")
+
+
+import_app.command("rosbag")(command_with_flags(
+    RosbagTopics,
+    [
+        param("paths", list[Path], typer.Argument(
+            ..., help="BAG… DST: ROS 1 .bag files or ROS 2 bag folders, then the dataset directory.")),
+        param("append", bool, _APPEND),
+        param("iteration", int, typer.Option(0, help="Imitation iteration of every bag.")),
+        param("tag", list[str] | None, _TAG),
+        param("codec", str | None, typer.Option(
+            None, help="Frame codec: jpeg, png or raw (default: keep compressed frames).")),
+        param("progress", bool, typer.Option(True, help="Show progress bars.")),
+    ],
+    _import_rosbag,
+    "Import ROS 1/2 bags with MAVROS topics, one episode per bag.",
+    TOPIC_STYLE,
+))
 
 
 @app.command("info")

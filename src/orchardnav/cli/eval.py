@@ -15,6 +15,7 @@ import typer
 
 from orchardnav.cli.flags import FlagStyle, build_config, command_with_configs, param
 from orchardnav.errors import OrchardNavError
+from orchardnav.eval.evaluate import EVAL_ROWS, evaluate
 from orchardnav.sim.config import SimConfig
 from orchardnav.world.conditions import FlightConditions
 
@@ -38,7 +39,6 @@ def ints(text: str, what: str) -> list[int]:
 
 
 def _fly(kw: dict[str, Any], values: dict[str, dict[str, Any]]) -> None:
-    from orchardnav.eval.evaluate import evaluate
     from orchardnav.eval.rollout import RolloutConfig
 
     conditions = build_config(FlightConditions, None, values["conditions"], style=CONDITION_STYLE)
@@ -56,7 +56,8 @@ app.command("fly")(command_with_configs(
         param("controller", Path,
               typer.Option(..., "--controller", help="Run folder of a trained controller.")),
         param("out", Path, typer.Option(..., "--out", help="Folder for flights/, maps/ and metrics.json.")),
-        param("rows", str, typer.Option("6,7", help="Comma-separated rows (mixed: 0-5 train, 6-7 unseen).")),
+        param("rows", str, typer.Option(
+            ",".join(map(str, EVAL_ROWS)), help="Comma-separated rows (mixed: 0-5 train, 6-7 unseen).")),
         param("flights", int, typer.Option(1, help="Flights per row.")),
         param("watch", bool, typer.Option(True, help="The pilot watches and takes over (else: nobody).")),
         param("seed", int, typer.Option(0, help="Seeds the flights.")),

@@ -69,6 +69,8 @@ class FlagStyle:
     """Field paths that get no flag."""
     only: tuple[str, ...] | None = None
     """Top-level fields to expose (None: all)."""
+    rename: tuple[tuple[str, str], ...] = ()
+    """(field name, flag parameter name) pairs for fields whose flag reads better another way."""
 
 
 def flags_of(cls: type, style: FlagStyle = FlagStyle(), prefix: tuple[str, ...] = ()) -> list[Flag]:
@@ -90,7 +92,7 @@ def flags_of(cls: type, style: FlagStyle = FlagStyle(), prefix: tuple[str, ...] 
         if tp not in SCALARS and not (len(args) == 1 and args[0] in SCALARS):
             continue  # tuples and the like: --config
         base = tp if tp in SCALARS else args[0]
-        shown = [p for p in path[:-1] if p not in style.unprefixed] + [path[-1]]
+        shown = [p for p in path[:-1] if p not in style.unprefixed] + [dict(style.rename).get(f.name, f.name)]
         out.append(Flag("_".join(shown), path, base, docs.get(f.name, "")))
     names = [fl.param for fl in out]
     dupes = {n for n in names if names.count(n) > 1}

@@ -23,7 +23,7 @@ class ExpertConfig:
     """Stations ahead where the free space is measured, m."""
     heading_gain: float = 1.2
     """Heading error → yaw rate, 1/s. Higher gains track no better and make the sticks weave
-    (at 2.2/s the command's standard deviation on a straight row is ≈ 0.65, at 1.2/s ≈ 0.25)."""
+    (``docs/dagger.md``, the simulated pilot)."""
     max_yaw_rate: float = math.radians(45.0)
     """Yaw rate at command ±1, rad/s."""
     smoothing: float = 0.12
