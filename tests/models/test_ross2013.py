@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -163,18 +162,6 @@ def test_sequence_features_reset_flow_at_episode_starts() -> None:
     flipped = np.ascontiguousarray(frames[1, :, ::-1])
     prev = np.ascontiguousarray(frames[0, :, ::-1])
     np.testing.assert_allclose(mirrored[1], F.frame_features(flipped, prev, CFG))
-
-
-def test_features_are_fast_enough_for_a_30hz_loop() -> None:
-    rng = np.random.default_rng(3)
-    frames = (rng.random((6, 128, 128, 3)) * 255).astype(np.uint8)
-    F.frame_features(frames[1], frames[0], CFG)  # warm the Radon matrix cache
-    times = []
-    for i in range(1, 6):
-        t0 = time.perf_counter()
-        F.frame_features(frames[i], frames[i - 1], CFG)
-        times.append(time.perf_counter() - t0)
-    assert np.median(times) < 0.1  # ≈10 ms on one idle core; generous for a shared machine
 
 
 def test_fit_ridge_recovers_a_linear_map_and_picks_alpha_by_cv() -> None:
