@@ -36,6 +36,7 @@ from torch import nn
 
 from orchardnav.config import from_dict, to_dict
 from orchardnav.errors import OrchardNavError
+from orchardnav.paths import resolved_path, stored_path
 
 FORMAT_VERSION = 1
 """Version of the run-folder layout; bump when it changes incompatibly."""
@@ -66,7 +67,7 @@ class Provenance:
     """Where a run's weights came from."""
 
     dataset: str = ""
-    """Path of the dataset trained on."""
+    """The dataset trained on (stored relative to the run folder; read back absolute)."""
     train_episodes: tuple[int, ...] = ()
     """Episode ids the weights were fitted on."""
     val_episodes: tuple[int, ...] = ()
@@ -76,7 +77,8 @@ class Provenance:
     n_val: int = 0
     """Validation samples."""
     parent: str = ""
-    """The run this one builds on (the VAE run of a policy), or empty."""
+    """The run (or weights file) this one builds on, e.g. the VAE run of a policy, or empty
+    (stored relative to the run folder; read back absolute)."""
     max_iteration: int | None = None
     """Highest imitation iteration whose demonstrations were used, None for all."""
     git_commit: str = ""
@@ -210,7 +212,12 @@ def read_run_config(run_dir: str | Path, model: str | None = None) -> RunConfig:
 
 
 def write_provenance(run_dir: str | Path, prov: Provenance) -> None:
-    """Write ``provenance.yaml`` atomically."""
+    """Write ``provenance.yaml`` atomically; ``dataset`` and ``parent`` relative to the run folder."""
+    prov = dataclasses.replace(
+        prov,
+        dataset=stored_path(prov.dataset, run_dir) if prov.dataset else "",
+        parent=stored_path(prov.parent, run_dir) if prov.parent else "",
+    )
     path = Path(run_dir) / PROVENANCE_FILE
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(yaml.safe_dump(to_dict(prov), sort_keys=False))
@@ -226,7 +233,12 @@ def read_provenance(run_dir: str | Path) -> Provenance:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
         raise OrchardNavError(f"{path}: not valid YAML ({exc})") from exc
-    return from_dict(Provenance, data)
+    prov = from_dict(Provenance, data)
+    return dataclasses.replace(
+        prov,
+        dataset=str(resolved_path(prov.dataset, run_dir)) if prov.dataset else "",
+        parent=str(resolved_path(prov.parent, run_dir)) if prov.parent else "",
+    )
 
 
 def config_of(cls: type, cfg: RunConfig) -> Any:
