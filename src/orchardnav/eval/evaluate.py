@@ -15,6 +15,7 @@ from orchardnav.errors import OrchardNavError
 from orchardnav.eval.metrics import command_histogram, pooled_metrics
 from orchardnav.eval.plots import flight_map
 from orchardnav.eval.rollout import FlightSpec, RolloutConfig, run_flights
+from orchardnav.lock import FolderLock
 from orchardnav.world.conditions import FlightConditions
 
 EVAL_ROWS = (6, 7)
@@ -61,6 +62,30 @@ def evaluate(
     except (ValueError, OrchardNavError) as exc:
         raise OrchardNavError(f"eval: {exc}") from exc
     out = Path(out)
+    if workers is not None and workers < 1:
+        raise OrchardNavError(f"eval: workers must be ≥ 1, got {workers}")
+    if out.exists() and not out.is_dir():
+        raise OrchardNavError(f"{out}: is a file, not a folder; pick another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OrchardNavError(f"{out}: cannot make this folder ({exc.strerror})") from None
+    with FolderLock(out, "evaluation output"):  # one writer: a second is refused, changing nothing
+        return _fly_and_measure(controller, out, base, flights, watch, seed, rollout, workers, progress)
+
+
+def _fly_and_measure(
+    controller: str | Path,
+    out: Path,
+    base: FlightConditions,
+    flights: list[tuple[FlightConditions, int]],
+    watch: bool,
+    seed: int,
+    rollout: RolloutConfig | None,
+    workers: int | None,
+    progress: bool,
+) -> dict[str, Any]:
+    """`evaluate` once ``out`` is locked: fly ``flights`` (conditions, index in row), draw, measure."""
     specs = [
         FlightSpec(key=f"r{c.row}-{j}", mode="shared" if watch else "alone", controller=str(controller),
                    conditions=c, seed=seed * 1_000_003 + 101 * c.row + j, tags=("eval",))

@@ -11,11 +11,17 @@ killed batch resumes where it stopped.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import logging
+import multiprocessing as mp
 import os
 import shutil
+import signal
+import sys
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +31,7 @@ import numpy as np
 from orchardnav.config import from_dict, to_dict
 from orchardnav.data.recorder import Recorder
 from orchardnav.data.schema import EpisodeMeta
+from orchardnav.errors import OrchardNavError
 from orchardnav.eval.metrics import flight_metrics
 from orchardnav.models.registry import load_controller
 from orchardnav.pilot.shared_control import FlightLog, PilotConfig, SimulatedPilot, fly
@@ -220,19 +227,45 @@ def load_result(out_dir: Path, key: str) -> FlightResult | None:
 # -- many flights --------------------------------------------------------------------------------
 
 
-def _init_worker() -> None:
-    """One torch thread per worker: a worker is one core's renderer and controller.
+PR_SET_PDEATHSIG = 1
+"""``prctl`` option (linux/prctl.h): the signal a process gets when its parent dies."""
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Have the kernel SIGKILL this worker when its parent dies, and leave now if it already has.
+
+    A worker whose parent was killed would otherwise fly on at full CPU and write flights into a
+    workdir nobody owns any more (or that a rerun now writes). Linux only; elsewhere a worker
+    checks its parent before each flight (`_work`). The signal fires when the *thread* that
+    started the worker ends: `run_flights` starts them from its calling thread, which outlives
+    the pool.
+    """
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+            log.warning("prctl(PR_SET_PDEATHSIG) failed: %s", os.strerror(ctypes.get_errno()))
+    # The parent may have died before prctl ran: then this process was already re-parented.
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
+def _init_worker(parent_pid: int) -> None:
+    """Tie the worker's life to its parent's; one torch thread per worker: a worker is one
+    core's renderer and controller.
 
     (MuJoCo's GL backend needs nothing here: the parent chose it in ``orchardnav.sim`` and the
     spawned worker inherits its environment.)
     """
+    _die_with_parent(parent_pid)
     import torch
 
     torch.set_num_threads(1)
 
 
-def _work(args: tuple[FlightSpec, RolloutConfig, str]) -> FlightResult:
-    spec, cfg, out_dir = args
+def _work(args: tuple[FlightSpec, RolloutConfig, str, int]) -> FlightResult:
+    spec, cfg, out_dir, parent_pid = args
+    if os.getppid() != parent_pid:  # orphaned (no parent-death signal on this OS): write nothing
+        os._exit(1)
     return fly_spec(spec, cfg, Path(out_dir))
 
 
@@ -295,13 +328,26 @@ def run_flights(
                 results[s.key] = fly_spec(s, cfg, out_dir)
                 _done(results[s.key], bar)
         elif todo:
-            import multiprocessing as mp
-
+            # An executor, not multiprocessing.Pool: a Pool whose worker is killed replaces it and
+            # waits for the lost flight forever; the executor raises BrokenProcessPool.
             ctx = mp.get_context("spawn")
-            with ctx.Pool(min(workers, len(todo)), initializer=_init_worker) as pool:
-                for r in pool.imap_unordered(_work, [(s, cfg, str(out_dir)) for s in todo]):
-                    results[r.spec.key] = r
-                    _done(r, bar)
+            me = os.getpid()
+            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_init_worker,
+                                     initargs=(me,)) as pool:
+                futures = [pool.submit(_work, (s, cfg, str(out_dir), me)) for s in todo]
+                try:
+                    for future in as_completed(futures):
+                        r = future.result()
+                        results[r.spec.key] = r
+                        _done(r, bar)
+                except BaseException:
+                    pool.shutdown(wait=True, cancel_futures=True)  # flights in the air still land
+                    raise
+    except BrokenProcessPool as exc:
+        raise OrchardNavError(
+            f"{out_dir}: a flight's worker process died ({exc}); the flights that landed are kept, "
+            f"rerun to fly the rest"
+        ) from None
     finally:
         bar.close()
     return [results[k] for k in keys]

@@ -24,6 +24,7 @@ Workdir layout::
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -40,6 +41,7 @@ from orchardnav.eval.rollout import FlightResult
 from orchardnav.imitation.plan import FINAL, iteration_dir
 from orchardnav.imitation.profile import DaggerProfile
 from orchardnav.imitation.steps import aggregate, fit, label, roll_out
+from orchardnav.lock import LOCK_NAME, FolderLock
 from orchardnav.progress import progress_bar
 
 log = logging.getLogger(__name__)
@@ -90,6 +92,14 @@ def _write_json(path: Path, doc: Any) -> None:
 def check_workdir(workdir: Path, profile: DaggerProfile) -> bool:
     """Save the profile in a new workdir or check a rerun asks for the same; True if finished."""
     workdir.mkdir(parents=True, exist_ok=True)
+    if not _holds_profile(workdir, profile):
+        save_yaml(profile, workdir / PROFILE_FILE)
+    return (workdir / SUMMARY_FILE).exists()
+
+
+def _holds_profile(workdir: Path, profile: DaggerProfile) -> bool:
+    """True if ``workdir`` holds a run of ``profile``, False if it is empty; refuses another
+    profile's run or a folder of other things. Reads only."""
     path = workdir / PROFILE_FILE
     if path.exists():
         saved = load_yaml(DaggerProfile, path)
@@ -100,11 +110,12 @@ def check_workdir(workdir: Path, profile: DaggerProfile) -> bool:
                 f"{workdir}: holds a run of another profile (differs in {diff}); rerun with the "
                 f"same settings to continue it, or pick another --workdir"
             )
-    else:
-        if any(workdir.iterdir()):
-            raise OrchardNavError(f"{workdir}: not empty and not an imitation-loop workdir")
-        save_yaml(profile, path)
-    return (workdir / SUMMARY_FILE).exists()
+        return True
+    # A fresh workdir may hold its writer's lock, and the profile's temporary file when a kill
+    # cut the profile's first save.
+    if any(p.name not in (LOCK_NAME, f"{PROFILE_FILE}.tmp") for p in workdir.iterdir()):
+        raise OrchardNavError(f"{workdir}: not empty and not an imitation-loop workdir")
+    return False
 
 
 def run_dagger(
@@ -115,12 +126,52 @@ def run_dagger(
 ) -> dict[str, Any]:
     """Run (or continue) the imitation loop in ``workdir``; returns the summary.
 
-    A workdir that already holds a finished run is left as it is and its summary returned.
+    One process writes a workdir at a time (`FolderLock`): a second run on a workdir being
+    written is refused, naming the writer's PID, and changes nothing. A workdir that already
+    holds a finished run is left as it is (not even locked) and its summary returned.
     """
     workdir = Path(workdir)
-    if check_workdir(workdir, profile):
+    if workers is not None and workers < 1:
+        raise OrchardNavError(f"workers must be ≥ 1, got {workers}")
+    if workdir.exists() and not workdir.is_dir():
+        raise OrchardNavError(f"{workdir}: is a file, not a folder; pick another --workdir")
+    # Refusals and a finished workdir first, reading only: no lock file is left where no run goes.
+    if workdir.is_dir() and _holds_profile(workdir, profile) and (workdir / SUMMARY_FILE).is_file():
         log.info("%s: already finished; nothing to do", workdir)
         return json.loads((workdir / SUMMARY_FILE).read_text())
+    made = _missing_folders(workdir)
+    try:
+        workdir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OrchardNavError(f"{workdir}: cannot make this workdir ({exc.strerror})") from None
+    lock = FolderLock(workdir, "workdir")
+    unlocked_before = not lock.path.exists()
+    with lock:
+        try:
+            finished = check_workdir(workdir, profile)
+        except OrchardNavError:  # refused (changed since the check above): leave it as found
+            if unlocked_before:
+                lock.path.unlink(missing_ok=True)
+            for folder in reversed(made):
+                with contextlib.suppress(OSError):
+                    folder.rmdir()
+            raise
+        if finished:  # another process finished it meanwhile
+            return json.loads((workdir / SUMMARY_FILE).read_text())
+        return _run_dagger(workdir, profile, workers, progress)
+
+
+def _missing_folders(folder: Path) -> list[Path]:
+    """``folder`` and its ancestors that do not exist, outermost first."""
+    missing = []
+    while not folder.exists() and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    return missing[::-1]
+
+
+def _run_dagger(workdir: Path, profile: DaggerProfile, workers: int | None, progress: bool) -> dict[str, Any]:
+    """`run_dagger` once the workdir is locked and checked."""
     policy: Path | None = None
     bar = progress_bar(range(profile.iterations + 1), desc="iterations", disable=not progress)
     for k in bar:
