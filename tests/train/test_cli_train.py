@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import torch
+from train_helpers import record, tiny_vae_cfg
 from typer.testing import CliRunner
 
 from orchardnav.cli.flags import flags_of
@@ -73,3 +74,87 @@ def test_bench_train_json_small():
     out = json.loads(res.output.strip().splitlines()[-1])
     assert out["vae_images_per_s"] > 0 and out["policy_latents_samples_per_s"] > 0
     assert out["device"] == "cpu"
+
+
+def _vae_args(data, out, *extra):
+    return ["train", "vae", "--data", str(data), "--out", str(out), *TINY, *extra]
+
+
+def test_a_start_that_fails_before_its_first_checkpoint_leaves_nothing(tiny_dataset, tmp_path,
+                                                                        monkeypatch):
+    import pytest
+
+    from orchardnav.train import vae as vae_module
+
+    def boom(self, resume=False):
+        raise RuntimeError("killed before the first epoch ended")
+
+    monkeypatch.setattr(vae_module.Trainer, "fit", boom)
+    out = tmp_path / "run"
+    with pytest.raises(RuntimeError, match="killed"):
+        vae_module.train_vae(tiny_dataset, out, tiny_vae_cfg(epochs=1))
+    assert not out.exists()  # this call made it: all gone
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    with pytest.raises(RuntimeError, match="killed"):
+        vae_module.train_vae(tiny_dataset, mine, tiny_vae_cfg(epochs=1))
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]  # only what the call wrote goes
+    monkeypatch.undo()
+    # neither a fresh start nor --resume is then refused over a leftover folder
+    res = runner.invoke(app, _vae_args(tiny_dataset, mine))
+    assert res.exit_code == 0, res.output
+    assert (mine / "notes.txt").read_text() == "keep"
+
+
+def test_the_run_folder_is_locked_while_it_trains(tiny_dataset, tmp_path, monkeypatch):
+    import os
+
+    import pytest
+
+    from orchardnav.errors import OrchardNavError
+    from orchardnav.lock import FolderLock, holder
+    from orchardnav.train import vae as vae_module
+
+    seen = []
+    fit = vae_module.Trainer.fit
+
+    def spy(self, resume=False):
+        seen.append(holder(self.out_dir))
+        return fit(self, resume=resume)
+
+    monkeypatch.setattr(vae_module.Trainer, "fit", spy)
+    out = tmp_path / "run"
+    vae_module.train_vae(tiny_dataset, out, tiny_vae_cfg(epochs=1))
+    assert seen == [os.getpid()] and holder(out) is None  # held while training, then given up
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    with FolderLock(busy, "run"):  # another writer holds it
+        before = sorted(p.name for p in busy.iterdir())
+        with pytest.raises(OrchardNavError, match="being written by process"):
+            vae_module.train_vae(tiny_dataset, busy, tiny_vae_cfg(epochs=1))
+        assert sorted(p.name for p in busy.iterdir()) == before
+
+
+def test_a_hold_out_that_takes_every_demonstration_says_what_to_do(tmp_path, caplog):
+    import numpy as np
+    import pytest
+
+    from orchardnav.data.reader import FlightDataset
+    from orchardnav.errors import OrchardNavError
+    from orchardnav.train.common import split
+
+    record(tmp_path / "ds", episodes=2)  # episode e is of iteration e
+    ds = FlightDataset(tmp_path / "ds")
+    held_out = {int(np.random.default_rng(s).permutation(2)[0]): s for s in range(20)}
+    # only episode 0 has demonstrations of iteration 0, and the hold-out takes it
+    with pytest.raises(OrchardNavError, match="takes all 12 pilot demonstrations.*--val-fraction 0"):
+        split(ds, 0.1, held_out[0], controlled_by="pilot", max_iteration=0)
+    # the hold-out takes episode 1, with none of them: a warning, and the fit goes on
+    train, val = split(ds, 0.1, held_out[1], controlled_by="pilot", max_iteration=0)
+    assert (train, val) == ([0], [1]) and "--val-fraction 0" in caplog.text
+    assert split(ds, 0.0, 0, controlled_by="pilot", max_iteration=0) == ([0, 1], [])
+    with pytest.raises(OrchardNavError, match="no episodes to train on"):
+        split(ds, 0.1, 0, episodes=[])
+    with pytest.raises(OrchardNavError, match="no agent demonstrations"):
+        split(ds, 0.1, 0, episodes=[0], controlled_by="agent", max_iteration=-1)

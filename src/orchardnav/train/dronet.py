@@ -42,6 +42,7 @@ from orchardnav.train.common import (
     finish_run,
     load_demonstrations,
     open_dataset,
+    run_folder_guard,
     split,
     start_run,
 )
@@ -127,6 +128,7 @@ class DroNetTask(TrainTask):
         save_weights(self.model, out_dir / WEIGHTS_FILE, self.model_name)
 
 
+@run_folder_guard
 def train_dronet(
     data: Any,
     out_dir: str | Path,
@@ -191,7 +193,8 @@ def train_dronet(
         train_ids, val_ids = list(prov.train_episodes), list(prov.val_episodes)
         max_iteration = prov.max_iteration
     else:
-        train_ids, val_ids = split(ds, tcfg.val_fraction, tcfg.seed, episodes)
+        train_ids, val_ids = split(ds, tcfg.val_fraction, tcfg.seed, episodes, cfg.controlled_by,
+                                   cfg.label, max_iteration)
         prov = Provenance(
             dataset=str(Path(ds.root).resolve()),
             train_episodes=tuple(train_ids),

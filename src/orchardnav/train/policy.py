@@ -43,6 +43,7 @@ from orchardnav.train.common import (
     load_demonstrations,
     open_dataset,
     split,
+    run_folder_guard,
     start_run,
 )
 from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask, amp_dtype, resolve_device
@@ -213,6 +214,7 @@ class PolicyTask(TrainTask):
 
 
 def train_policy(
+@run_folder_guard
     vae_run: str | Path,
     data: Any,
     out_dir: str | Path,
@@ -256,7 +258,8 @@ def train_policy(
         train_ids, val_ids = list(prov.train_episodes), list(prov.val_episodes)
         max_iteration = prov.max_iteration
     else:
-        train_ids, val_ids = split(ds, tcfg.val_fraction, tcfg.seed, episodes)
+        train_ids, val_ids = split(ds, tcfg.val_fraction, tcfg.seed, episodes, cfg.controlled_by,
+                                   cfg.label, max_iteration)
         prov = Provenance(
             dataset=str(Path(ds.root).resolve()), train_episodes=tuple(train_ids),
             val_episodes=tuple(val_ids), parent=str(Path(vae_run).resolve()),

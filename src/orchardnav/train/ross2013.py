@@ -36,6 +36,7 @@ from orchardnav.train.common import (
     finish_run,
     load_demonstrations,
     open_dataset,
+    run_folder_guard,
     split,
     start_run,
 )
@@ -112,6 +113,7 @@ def demonstration_features(
     return out, groups
 
 
+@run_folder_guard
 def train_ross2013(
     data: Any,
     out_dir: str | Path,
@@ -145,7 +147,8 @@ def train_ross2013(
     cfg = cfg or Ross2013TrainConfig()
     out_dir = Path(out_dir)
     ds = open_dataset(data)
-    train_ids, val_ids = split(ds, cfg.val_fraction, cfg.seed, episodes)
+    train_ids, val_ids = split(ds, cfg.val_fraction, cfg.seed, episodes, cfg.controlled_by,
+                               cfg.label, max_iteration)
     run_cfg = RunConfig(
         NAME, to_dict(cfg.model), to_dict(cfg), extra={"max_iteration": max_iteration}
     )

@@ -21,7 +21,7 @@ from orchardnav.data.augment import AugmentConfig, augment_batch
 from orchardnav.data.torch import ImageFrames
 from orchardnav.models.checkpoint import WEIGHTS_FILE, Provenance, RunConfig, save_weights
 from orchardnav.models.vae import VAE, VAEConfig, to_model_range, vae_losses
-from orchardnav.train.common import finish_run, open_dataset, split, start_run
+from orchardnav.train.common import finish_run, open_dataset, run_folder_guard, split, start_run
 from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask
 
 log = logging.getLogger(__name__)
@@ -104,6 +104,7 @@ def save_png(image: torch.Tensor, path: Path) -> None:
     Image.fromarray(arr).save(path)
 
 
+@run_folder_guard
 def train_vae(
     data: Any,
     out_dir: str | Path,
