@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from data_helpers import write_flight
+from data_helpers import record, write_flight
 from PIL import Image
 from typer.testing import CliRunner
 
@@ -71,3 +71,47 @@ def test_errors_exit_2_with_one_line(tmp_path: Path, args: list[str]) -> None:
     lines = [line for line in proc.stderr.splitlines() if line.startswith("orchardnav: error")]
     assert len(lines) == 1 and str(tmp_path) in lines[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_merge_append_is_idempotent_per_source(tmp_path: Path, dataset: Path) -> None:
+    dst = tmp_path / "all"
+    _ok("merge", str(dataset), str(dst))
+    assert "merged 0 episode(s)" in _ok("merge", str(dataset), str(dst), "--append")
+    assert len(FlightDataset(dst).episodes) == 2
+    # the same source twice in one call, and through a dataset merged from it: still once
+    _ok("merge", str(dataset), str(tmp_path / "copy"))
+    _ok("merge", str(dataset), str(dataset), str(tmp_path / "copy"), str(dst), "--append")
+    assert len(FlightDataset(dst).episodes) == 2
+    # another source is added
+    other = tmp_path / "other"
+    record(other, episodes=1)
+    assert "merged 1 episode(s)" in _ok("merge", str(other), str(dst), "--append")
+    assert len(FlightDataset(dst).episodes) == 3
+
+
+def test_import_append_is_idempotent_per_source(tmp_path: Path) -> None:
+    from test_import_rosbag import write_bag
+
+    write_flight(tmp_path / "flights" / "a", n=3)
+    dst = tmp_path / "real"
+    _ok("import", "neptune", str(tmp_path / "flights"), str(dst), "--no-progress")
+    out = _ok("import", "neptune", str(tmp_path / "flights"), str(dst), "--append", "--no-progress")
+    assert "imported 0 flight(s)" in out
+    _ok("import", "neptune", str(tmp_path / "flights" / "a"), str(dst), "--append", "--no-progress")
+    write_flight(tmp_path / "flights" / "b", n=3)
+    assert "imported 1 flight(s)" in _ok("import", "neptune", str(tmp_path / "flights"), str(dst),
+                                         "--append", "--no-progress")
+    assert len(FlightDataset(dst).episodes) == 2
+    bag = write_bag(tmp_path / "a.bag", ros2=False)
+    for _ in range(2):
+        _ok("import", "rosbag", str(bag), str(dst), "--append", "--no-progress")
+    assert [e.meta.source for e in FlightDataset(dst).episodes] == ["neptune", "neptune", "rosbag"]
+
+
+def test_export_frames_refuses_an_existing_file_unless_forced(tmp_path: Path, dataset: Path) -> None:
+    sheet = tmp_path / "sheet.png"
+    sheet.write_bytes(b"old")
+    result = runner.invoke(app, ["data", "export-frames", str(dataset), str(sheet)])
+    assert result.exit_code != 0 and sheet.read_bytes() == b"old"
+    _ok("export-frames", str(dataset), str(sheet), "--width", "32", "--force")
+    assert Image.open(sheet).size[0] == 8 * 32

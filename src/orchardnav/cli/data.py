@@ -9,6 +9,7 @@ from typing import Any
 import typer
 
 from orchardnav.cli.flags import FlagStyle, build_config, command_with_flags, param
+from orchardnav.cli.world import FORCE, check_output_file
 from orchardnav.data.rosbag import RosbagTopics
 from orchardnav.errors import OrchardNavError
 
@@ -120,11 +121,19 @@ def export_frames_cmd(
     width: int = typer.Option(320, help="Frame width in the output, px."),
     fps: float = typer.Option(30.0, help="Video frame rate, Hz."),
     columns: int = typer.Option(8, help="Contact sheet columns."),
+    force: bool = FORCE,
 ) -> None:
     """Write frames with their command to look at: a PNG contact sheet or an MP4."""
     from orchardnav.data.info import export_frames
     from orchardnav.data.reader import FlightDataset
 
+    check_output_file(out, force, (".png", ".mp4"))
+    for name, value, least in (("--width", width, 2), ("--every", every, 1),
+                               ("--max-frames", max_frames, 1), ("--columns", columns, 1)):
+        if value < least:
+            raise OrchardNavError(f"{name}: must be ≥ {least}, got {value}")
+    if not fps > 0:
+        raise OrchardNavError(f"--fps: must be > 0, got {fps}")
     n = export_frames(FlightDataset(dataset), out, episodes=episode or None, every=every,
                       max_frames=max_frames, width=width, fps=fps, columns=columns)
     typer.echo(f"wrote {n} frame(s) to {out}")

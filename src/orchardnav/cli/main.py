@@ -36,13 +36,23 @@ _register()
 
 
 def main() -> None:
-    """Entry point: a project error becomes one line on stderr and exit code 2."""
+    """Entry point: a project error becomes one line on stderr and exit code 2.
+
+    Commands check the user's paths at the edge, naming the flag or file at fault; an OS
+    error on a path that slipped past those checks (permission denied, disk full) is the
+    last line of defence: one line naming the file, exit code 2, no traceback.
+    """
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL's start-up notice
     try:
         app()
     except OrchardNavError as exc:
         print(f"orchardnav: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except OSError as exc:
+        if exc.filename is None:  # not about a path (a broken pipe, a socket): a bug to see
+            raise
+        print(f"orchardnav: error: {exc.filename}: {exc.strerror or exc}", file=sys.stderr)
         sys.exit(2)
 
 

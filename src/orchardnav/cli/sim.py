@@ -11,6 +11,7 @@ from typing import Any
 import typer
 
 from orchardnav.cli.flags import FlagStyle, build_config, command_with_configs, param
+from orchardnav.errors import OrchardNavError
 from orchardnav.sim.config import SimConfig
 from orchardnav.world.conditions import FlightConditions
 
@@ -25,10 +26,15 @@ CAMERA_STYLE = FlagStyle(only=("image_width", "image_height", "max_time_s"))
 def _expert(kw: dict[str, Any], values: dict[str, dict[str, Any]]) -> None:
     from orchardnav.pilot.demo import fly_presets
 
+    out = kw["out"]
+    if kw["frames"] < 1:  # before flying: a strip needs a frame
+        raise OrchardNavError(f"--frames: must be ≥ 1, got {kw['frames']}")
+    if out.exists() and not out.is_dir():
+        raise OrchardNavError(f"{out}: a file, not a folder (--out is where the frames, maps and "
+                              f"summary go)")
     conditions = build_config(FlightConditions, None, values["conditions"], FlightConditions(row=3),
                               CONDITION_STYLE)
     sim = build_config(SimConfig, None, values["sim"], style=CAMERA_STYLE)
-    out = kw["out"]
     summary = fly_presets(out, [p.strip() for p in kw["presets"].split(",") if p.strip()], conditions,
                           seed=kw["seed"], n_frames=kw["frames"], sim_config=sim)
     for name, flight in summary["flights"].items():

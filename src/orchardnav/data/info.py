@@ -146,6 +146,12 @@ def export_frames(
         raise OrchardNavError(f"{out}: export to a .png contact sheet or an .mp4 video")
     if not out.parent.is_dir():
         raise OrchardNavError(f"{out.parent}: no such directory")
+    if width < 2:
+        raise OrchardNavError(f"width must be ≥ 2 px, got {width}")
+    if columns < 1:
+        raise OrchardNavError(f"columns must be ≥ 1, got {columns}")
+    if not fps > 0:
+        raise OrchardNavError(f"fps must be > 0, got {fps}")
     width -= width % 2  # even sizes for the video encoder
     picks = pick_frames(ds, episodes, every, max_frames)
     if suffix == ".png":

@@ -10,17 +10,19 @@ Their columns that have no place in our state are kept as extra per-tick columns
 from __future__ import annotations
 
 import csv
+import logging
 import math
 import re
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from orchardnav.data import codec as codecs
 from orchardnav.data.recorder import Recorder
 from orchardnav.data.schema import EpisodeMeta
-from orchardnav.data.staging import staged
+from orchardnav.data.staging import imported_sources, same_path, staged
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, PILOT, STATE_NAMES
 from orchardnav.progress import progress_bar
@@ -48,6 +50,13 @@ REQUIRED_COLUMNS: tuple[str, ...] = (
 _TRUE = {"true", "1", "yes"}
 _FALSE = {"false", "0", "no"}
 _ITER = re.compile(r"^iter(?:ation)?[_-]?(\d+)$", re.IGNORECASE)
+
+log = logging.getLogger(__name__)
+
+
+def _flight_of(episode: Any) -> list[str]:
+    """The flight folder an imported episode came from (``extra.imported_from``)."""
+    return [str(episode.extra.get("imported_from") or "")]
 
 
 def find_flights(src: Path) -> list[Path]:
@@ -187,13 +196,20 @@ def import_neptune(
         progress: show a progress bar.
 
     Returns:
-        The number of episodes imported.
+        The number of episodes imported. With ``append``, a flight folder already imported
+        into ``dst`` is skipped (importing the same folder twice adds it once).
 
     Raises:
         OrchardNavError: on any bad input, naming the file and row; ``dst`` is unchanged.
     """
     src = Path(src)
     flights = find_flights(src)
+    if append:
+        done = imported_sources(dst, "neptune", _flight_of)
+        kept = [f for f in flights if same_path(f) not in done]
+        if len(kept) < len(flights):
+            log.info("%d flight(s) of %s already in %s, skipped", len(flights) - len(kept), src, dst)
+        flights = kept
     with staged(dst, append=append) as tmp, Recorder(tmp, fsync_interval_s=None) as rec:
         for flight in progress_bar(flights, desc="flights", unit="flight", disable=not progress):
             _import_flight(rec, src, flight, iteration, tuple(tags), codec, progress)

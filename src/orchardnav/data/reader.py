@@ -51,6 +51,8 @@ class FlightDataset:
 
     def __init__(self, path: str | Path) -> None:
         self.root = Path(path)
+        if self.root.exists() and not self.root.is_dir():
+            raise OrchardNavError(f"{self.root}: a file, not a dataset directory")
         self.header = check_dataset_header(self.root)
         self._episodes: dict[int, EpisodeInfo] = {}
         self._journal_tables: dict[int, pa.Table] = {}

@@ -13,6 +13,7 @@ setpoint's ENU yaw rate / 45 °/s (+ turns left). In control: the agent when the
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ import numpy as np
 from orchardnav.data import codec as codecs
 from orchardnav.data.recorder import Recorder
 from orchardnav.data.schema import EpisodeMeta
-from orchardnav.data.staging import staged
+from orchardnav.data.staging import imported_sources, same_path, staged
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, MAX_YAW_RATE_DEG, PILOT
 from orchardnav.progress import progress_bar
@@ -190,7 +191,8 @@ def import_rosbags(
         progress: show a progress bar.
 
     Returns:
-        The number of episodes imported.
+        The number of episodes imported. With ``append``, a bag already imported into ``dst``
+        is skipped (importing the same bag twice adds it once).
 
     Raises:
         OrchardNavError: a missing bag or topic, an unreadable frame, a non-finite value;
@@ -203,6 +205,13 @@ def import_rosbags(
     for p in paths:
         if not p.exists():
             raise OrchardNavError(f"{p}: no such bag")
+    if append:
+        done = imported_sources(dst, "rosbag", lambda e: [(e.meta.config or {}).get("bag", "")])
+        kept = [p for p in paths if same_path(p) not in done]
+        if len(kept) < len(paths):
+            logging.getLogger(__name__).info(
+                "%d bag(s) already in %s, skipped", len(paths) - len(kept), dst)
+        paths = kept
     with staged(dst, append=append) as tmp, Recorder(tmp, fsync_interval_s=None) as rec:
         for p in paths:
             _import_bag(rec, p, topics, iteration, tuple(tags), codec, progress)

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import logging
 import os
 import shutil
 import tempfile
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pyarrow as pa
 
@@ -35,10 +37,60 @@ from orchardnav.data.schema import (
 )
 from orchardnav.errors import OrchardNavError
 
+log = logging.getLogger(__name__)
+
+
+def same_path(path: str | Path) -> str:
+    """``path`` as one spelling (absolute, links resolved), to compare where data came from."""
+    return str(Path(path).resolve())
+
+
+def episode_origins(root: str | Path, eid: int) -> set[tuple[str, int]]:
+    """(dataset, episode id) pairs episode ``eid`` of dataset ``root`` was merged from, its
+    ancestors' included (from its ``history``)."""
+    doc = read_json(Path(root) / EPISODES_DIR / f"{episode_name(eid)}.json")
+    out: set[tuple[str, int]] = set()
+    for step in doc.get("history") or ():
+        if isinstance(step, dict) and "from" in step and "episode" in step:
+            out.add((same_path(step["from"]), int(step["episode"])))
+    return out
+
+
+def merged_origins(dst: str | Path) -> set[tuple[str, int]]:
+    """`episode_origins` of every episode of ``dst`` (empty if ``dst`` is no dataset yet)."""
+    dst = Path(dst)
+    if not (dst / DATASET_FILE).is_file():
+        return set()
+    out: set[tuple[str, int]] = set()
+    for eid in episode_ids(dst):
+        out |= episode_origins(dst, eid)
+    return out
+
+
+def imported_sources(dst: str | Path, source: str, keys: Callable[[Any], Iterable[str]]) -> set[str]:
+    """The source files or folders the ``source`` importer already brought into ``dst``.
+
+    Args:
+        dst: a dataset (or a path where none is yet: empty set).
+        source: the episodes' ``meta.source`` (``neptune``, ``rosbag``).
+        keys: an episode's `EpisodeInfo` → the paths it records for where it came from (in
+            its ``meta.config`` or ``extra``).
+    """
+    dst = Path(dst)
+    if not (dst / DATASET_FILE).is_file():
+        return set()
+    out: set[str] = set()
+    for e in FlightDataset(dst).episodes:
+        if e.meta.source == source:
+            out.update(same_path(k) for k in keys(e) if k)
+    return out
+
 
 def check_destination(dst: Path, append: bool) -> None:
     """Refuse a destination that would be overwritten, or one that can't be appended to."""
     if dst.exists():
+        if not dst.is_dir():
+            raise OrchardNavError(f"{dst}: a file, not a dataset directory")
         if not append:
             raise OrchardNavError(f"{dst}: already exists; pass --append to add to it")
         check_dataset_header(dst)
@@ -122,7 +174,7 @@ def add_episodes(
             if doc.get("status") == STATUS_RECORDING:
                 doc["status"] = STATUS_INCOMPLETE
             doc.setdefault("history", []).append(
-                {"from": str(src.root), "episode": info.id, "unix": time.time()}
+                {"from": same_path(src.root), "episode": info.id, "unix": time.time()}
             )
             write_json_atomic(dst / EPISODES_DIR / f"{name}.json", doc)
             new_ids.append(new)
@@ -135,6 +187,11 @@ def add_episodes(
 def merge_datasets(sources: Iterable[str | Path], dst: str | Path, append: bool = False) -> int:
     """Merge datasets into ``dst`` (built aside, moved into place at the end).
 
+    Merging is idempotent per source: an episode already in ``dst`` (the history of one of
+    ``dst``'s episodes names the same source dataset and episode id, or one the source episode
+    was itself merged from) is skipped, so a source given twice, or merged again with
+    ``append``, is added once.
+
     Returns:
         The number of episodes added to ``dst``.
     """
@@ -145,9 +202,21 @@ def merge_datasets(sources: Iterable[str | Path], dst: str | Path, append: bool 
     for ds in datasets:
         if ds.root.absolute() == dst:
             raise OrchardNavError(f"{dst}: is one of the sources; merge into a new dataset")
+    have = merged_origins(dst) if append else set()
     added: list[int] = []
     with staged(dst, append=append) as tmp:
         Recorder(tmp).close()  # an empty dataset to fill
         for ds in datasets:
-            added += add_episodes(tmp, ds, move=False)
+            root = same_path(ds.root)
+            new = []
+            for e in ds.episode_ids:
+                origins = {(root, e)} | episode_origins(ds.root, e)
+                if origins & have:
+                    continue
+                new.append(e)
+                have |= origins  # the same source given twice, or a copy of it
+            if len(new) < len(ds.episode_ids):
+                log.info("%s: %d of its episodes are already in %s, skipped", ds.root,
+                         len(ds.episode_ids) - len(new), dst)
+            added += add_episodes(tmp, ds, move=False, episodes=new)
     return len(added)

@@ -161,5 +161,11 @@ class OrchardSpec:
         """Read a spec from a JSON file."""
         path = Path(path)
         if not path.is_file():
-            raise OrchardNavError(f"{path}: orchard spec not found")
-        return cls.from_json(path.read_text())
+            what = "is a directory, not" if path.is_dir() else "not found: expected"
+            raise OrchardNavError(f"{path}: {what} an orchard spec (JSON from `world make`)")
+        try:
+            return cls.from_json(path.read_text())
+        except UnicodeDecodeError:
+            raise OrchardNavError(f"{path}: not an orchard spec (not text)") from None
+        except OrchardNavError as exc:
+            raise OrchardNavError(f"{path}: {exc}") from exc
