@@ -37,6 +37,8 @@ TINY_FLIGHT = ["--row-length", "6", "--image-width", "32", "--image-height", "32
 HOLD = ("import sys, time; from orchardnav.lock import FolderLock; "
         "FolderLock(sys.argv[1]).acquire(); print('held', flush=True); time.sleep(600)")
 RUN_TIMEOUT_S = 600
+PNG_END = b"IEND\xaeB`\x82"
+"""The last bytes of a whole PNG file (its IEND chunk and CRC)."""
 
 
 # -- helpers -------------------------------------------------------------------------------------
@@ -140,8 +142,11 @@ def _assert_same_run(workdir: Path, reference: Path) -> None:
     episodes = [len(FlightDataset(w / "dataset").episode_ids) for w in (workdir, reference)]
     assert episodes[0] == episodes[1]  # each flight aggregated once
     leftovers = [str(p.relative_to(workdir)) for p in workdir.rglob("*")
-                 if p.name.endswith(".tmp") or (p.name == "shards" and p.is_dir())]
+                 if ".tmp" in p.name or (p.name == "shards" and p.is_dir())]
     assert not leftovers, f"left behind: {leftovers}"
+    cut = [str(p.relative_to(workdir)) for p in workdir.rglob("*.png")
+           if not p.read_bytes().endswith(PNG_END)]
+    assert not cut, f"truncated pictures: {cut}"
     assert holder(workdir) is None
 
 

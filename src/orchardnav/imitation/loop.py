@@ -77,7 +77,11 @@ def draw_maps(results: list[FlightResult], folder: Path) -> None:
     for r in results:
         path = folder / f"{r.spec.key}.png"
         if not path.exists():
-            flight_map(r, path)
+            # Drawn aside, then renamed: a map cut by a kill would otherwise stay truncated, as an
+            # existing map is not drawn again.
+            tmp = folder / f".{r.spec.key}.tmp.png"
+            flight_map(r, tmp)
+            os.replace(tmp, path)
 
 
 def _write_json(path: Path, doc: Any) -> None:
