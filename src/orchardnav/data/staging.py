@@ -36,6 +36,7 @@ from orchardnav.data.schema import (
     write_json_atomic,
 )
 from orchardnav.errors import OrchardNavError
+from orchardnav.paths import resolved_path, stored_path
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +53,7 @@ def episode_origins(root: str | Path, eid: int) -> set[tuple[str, int]]:
     out: set[tuple[str, int]] = set()
     for step in doc.get("history") or ():
         if isinstance(step, dict) and "from" in step and "episode" in step:
-            out.add((same_path(step["from"]), int(step["episode"])))
+            out.add((same_path(resolved_path(step["from"], root)), int(step["episode"])))
     return out
 
 
@@ -110,18 +111,19 @@ def staged(dst: str | Path, append: bool = False) -> Iterator[Path]:
     """
     dst = Path(dst).absolute()
     check_destination(dst, append)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent))
-    staging = tmp / "dataset"
+    # Beside ``dst``, at its depth: the relative paths in the episodes' history stay right when
+    # the staged dataset is renamed into place.
+    staging = Path(tempfile.mkdtemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent))
     try:
         yield staging
         if not (staging / DATASET_FILE).exists():
             raise OrchardNavError(f"{dst}: nothing was imported")
         if dst.exists():
-            add_episodes(dst, FlightDataset(staging), move=True)
+            add_episodes(dst, FlightDataset(staging), move=True, staged=True)
         else:
             os.rename(staging, dst)
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(staging, ignore_errors=True)
 
 
 def add_episodes(
@@ -129,6 +131,7 @@ def add_episodes(
     src: FlightDataset,
     move: bool = False,
     episodes: Iterable[int] | None = None,
+    staged: bool = False,
 ) -> list[int]:
     """Add episodes of ``src`` to the dataset at ``dst``, renumbered after its own.
 
@@ -139,6 +142,7 @@ def add_episodes(
         src: the dataset to take episodes from.
         move: move the frame files instead of copying them (same file system only).
         episodes: ids in ``src`` (default all).
+        staged: ``src`` is a temporary staging copy: its own path is not recorded in the history.
 
     Returns:
         The new ids in ``dst``, in the order of ``episodes``.
@@ -173,9 +177,14 @@ def add_episodes(
             doc["n_ticks"] = table.num_rows
             if doc.get("status") == STATUS_RECORDING:
                 doc["status"] = STATUS_INCOMPLETE
-            doc.setdefault("history", []).append(
-                {"from": same_path(src.root), "episode": info.id, "unix": time.time()}
-            )
+            # History paths are stored relative to the dataset that holds them, so a dataset
+            # (a workdir) can be moved: re-root the source's entries, then add this step.
+            doc["history"] = [
+                {**step, "from": stored_path(resolved_path(step["from"], src.root), dst)}
+                if isinstance(step, dict) and "from" in step else step
+                for step in doc.get("history") or ()
+            ] + ([] if staged else [{"from": stored_path(src.root, dst), "episode": info.id,
+                                     "unix": time.time()}])
             write_json_atomic(dst / EPISODES_DIR / f"{name}.json", doc)
             new_ids.append(new)
         return new_ids
