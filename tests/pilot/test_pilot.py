@@ -7,8 +7,16 @@ import pytest
 from orchardnav.controller import ConstantController
 from orchardnav.pilot.expert import ExpertConfig, expert_yaw_rate
 from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot, is_safe, is_unsafe
-from orchardnav.pilot.shared_control import DemoNoiseConfig, PilotConfig, SimulatedPilot, fly, fly_expert
+from orchardnav.pilot.shared_control import (
+    DemoNoiseConfig,
+    PilotConfig,
+    SimulatedPilot,
+    fly,
+    fly_expert,
+    free_width_ahead,
+)
 from orchardnav.sim import OrchardSim, SimConfig
+from orchardnav.sim import constants as C
 from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.sim.geometry import RowState
 from orchardnav.world import PRESETS, SEASONS, TIMES_OF_DAY, make_orchard
@@ -87,8 +95,23 @@ def test_expert_flies_a_row_of_each_preset(preset):
 @pytest.mark.parametrize("season", SEASONS)
 @pytest.mark.parametrize("tod", TIMES_OF_DAY)
 def test_expert_flies_every_season_and_time(preset, season, tod):
-    log = _fly_expert(preset, 2, season, tod, zlib.crc32(f"{preset}/{season}/{tod}".encode()) % 1000)
+    # The preset's full row (no row_length override), row 3 as `sim expert` flies, without the
+    # camera: the pilot's ability, which every evaluation takes as its reference.
+    log = _fly_expert(preset, 3, season, tod, zlib.crc32(f"{preset}/{season}/{tod}".encode()) % 1000)
     assert log.outcome == "complete", log.summary()
+    full = make_orchard(preset=preset, season=season).row_length  # the last whole tree spacing
+    assert full > PRESETS[preset].row_length - PRESETS[preset].tree_spacing
+    assert log.distance >= full + C.END_MARGIN - C.START_X, log.summary()
+
+
+def test_demo_perturbation_fades_out_where_the_lane_narrows():
+    cfg = DemoNoiseConfig()
+    wide = np.zeros((0, 4))
+    # Two canopies facing each other 3 m ahead leave 0.6 m for the hull's centre.
+    tight = np.array([[3.0, 2.0, 1.4, 3.05], [3.0, -2.0, 1.4, -3.05]])
+    assert free_width_ahead(wide, 0.0, 0.0, 3.05, cfg.lookahead) > cfg.open_width
+    assert free_width_ahead(tight, 0.0, 0.0, 3.05, cfg.lookahead) < cfg.closed_width
+    assert free_width_ahead(tight, 10.0, 0.0, 3.05, cfg.lookahead) > cfg.open_width  # behind the drone
 
 
 def test_shared_control_pilot_rescues_a_straight_flyer():
@@ -142,3 +165,5 @@ def test_demo_noise_config_rejects_bad_values():
         DemoNoiseConfig(std=-0.1)
     with pytest.raises(ValueError, match="demo noise"):
         DemoNoiseConfig(tau_s=0.0)
+    with pytest.raises(ValueError, match="demo noise"):
+        DemoNoiseConfig(closed_width=1.5, open_width=1.0)

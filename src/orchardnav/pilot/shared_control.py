@@ -21,7 +21,7 @@ from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot
 from orchardnav.sim import constants as C
 from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.sim.flight import OrchardSim
-from orchardnav.sim.geometry import RowState
+from orchardnav.sim.geometry import RowState, corridor_bounds
 from orchardnav.tick import Tick
 
 
@@ -40,10 +40,38 @@ class DemoNoiseConfig:
     """Stationary standard deviation, command units (0.3 ≈ 13.5 °/s); 0 turns it off."""
     tau_s: float = 1.0
     """Correlation time, s."""
+    open_width: float = 1.8
+    """Free width for the hull's centre ahead (`free_width_ahead`) at and above which the
+    perturbation is applied in full, m. The mixed orchard's lanes (seed 0) stay this wide but
+    for one spot of 1.77 m (summer, row 1, 5 m in)."""
+    closed_width: float = 0.9
+    """…and at and below which it is off, m (linear in between): a perturbation that drives the
+    pilot into a tree leaves no recovery to learn from (``docs/dagger.md``)."""
+    lookahead: float = 6.0
+    """How far ahead the free width is measured, m (≈ 10 s at 0.6 m/s)."""
 
     def __post_init__(self) -> None:
         if self.std < 0 or self.tau_s <= 0:
             raise ValueError(f"demo noise needs std ≥ 0 and tau_s > 0, got {self}")
+        if not 0 <= self.closed_width < self.open_width or self.lookahead < 0:
+            raise ValueError(f"demo noise needs 0 ≤ closed_width < open_width and lookahead ≥ 0, got {self}")
+
+
+def free_width_ahead(
+    circles: np.ndarray, x: float, lane_y: float, half_width: float, ahead: float, step: float = 0.25
+) -> float:
+    """Narrowest free interval for the hull's centre from 0.5 m behind ``x`` to ``ahead`` m in front, m.
+
+    Args:
+        circles: (M, 4) obstacle circles at the drone's height (``ObstacleField.near``).
+        x: the drone's world x, m.  lane_y: the lane's centre line, world y, m.
+        half_width: half the row spacing, m.
+    """
+    width = math.inf
+    for d in np.arange(-0.5, ahead + 1e-9, step):
+        right, left = corridor_bounds(circles, x + float(d), lane_y, half_width, C.COLLISION_RADIUS)
+        width = min(width, left - right)
+    return width
 
 
 @dataclass(frozen=True)
@@ -81,15 +109,22 @@ class SimulatedPilot:
         self.watch.reset()
         self._noise = 0.0
 
-    def demo_perturbation(self) -> float:
-        """This tick's perturbation of a demonstration flight, command units (see `DemoNoiseConfig`)."""
+    def demo_perturbation(self, sim: OrchardSim) -> float:
+        """This tick's perturbation of a demonstration flight, command units (see `DemoNoiseConfig`).
+
+        The process runs on every tick; where the lane ahead narrows it is faded out.
+        """
         cfg = self.cfg.demo_noise
         if cfg.std == 0:
             return 0.0
         a = self.ctrl_dt / cfg.tau_s
         kick = cfg.std * math.sqrt(2.0 * a) * float(self._noise_rng.standard_normal())
         self._noise += -a * self._noise + kick
-        return self._noise
+        x, z = float(sim.data.qpos[0]), float(sim.data.qpos[2])
+        circles = sim.field.near(x, z, ahead=cfg.lookahead + 2.0)
+        width = free_width_ahead(circles, x, sim.lane_y, sim.spec.row_spacing / 2, cfg.lookahead)
+        fade = (width - cfg.closed_width) / (cfg.open_width - cfg.closed_width)
+        return self._noise * min(1.0, max(0.0, fade))
 
     def command(self, sim: OrchardSim) -> float:
         """The pilot's command this tick, in [-1, 1] (expert plus stick noise)."""
@@ -224,7 +259,7 @@ def fly(
                 interventions += 1
                 fail.append(float(info["progress"]) - x_start)
         if agent is None:  # a demonstration: the pilot's command, perturbed
-            cmd = max(-1.0, min(1.0, pilot_cmd + pilot.demo_perturbation()))  # type: ignore[union-attr]
+            cmd = max(-1.0, min(1.0, pilot_cmd + pilot.demo_perturbation(env.sim)))  # type: ignore[union-attr,arg-type]
         elif pilot_flying:
             cmd = pilot_cmd
         else:
