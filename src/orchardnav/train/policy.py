@@ -36,14 +36,15 @@ from orchardnav.models.policy import LatentPolicy, PolicyConfig, policy_loss
 from orchardnav.models.registry import load_model
 from orchardnav.models.vae import VAE, reparameterize, to_model_range
 from orchardnav.models.vae_controller import NAME, VAEController, VAEControllerConfig
+from orchardnav.paths import stored_path
 from orchardnav.progress import progress_bar
 from orchardnav.train.common import (
     check_selection,
     finish_run,
     load_demonstrations,
     open_dataset,
-    split,
     run_folder_guard,
+    split,
     start_run,
 )
 from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask, amp_dtype, resolve_device
@@ -213,8 +214,8 @@ class PolicyTask(TrainTask):
         save_weights(self.model, out_dir / WEIGHTS_FILE, self.model_name)
 
 
-def train_policy(
 @run_folder_guard
+def train_policy(
     vae_run: str | Path,
     data: Any,
     out_dir: str | Path,
@@ -250,7 +251,7 @@ def train_policy(
     ctrl_cfg = VAEControllerConfig(vae.cfg, policy_cfg)
     run_cfg = RunConfig(
         NAME, to_dict(ctrl_cfg), to_dict(cfg),
-        extra={"vae_run": str(Path(vae_run).resolve()), "max_iteration": max_iteration},
+        extra={"vae_run": stored_path(vae_run, out_dir), "max_iteration": max_iteration},
     )
     ds = open_dataset(data)
     if resume:
