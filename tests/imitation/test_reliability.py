@@ -293,9 +293,13 @@ SOAK = ["--profile", "tiny", "--workers", "2", "--iterations", "2", "--demo-flig
 """Three iterations (0, 1, 2) of two flights each, in the pool: kills land in flights, fits and
 aggregation."""
 KILLS = 20
+STARTING_S = 60
+"""How long a worker may outlive a parent killed while the worker was still starting: it learns
+of the death in its initializer (`eval.rollout._die_with_parent`), after importing the modules
+(seconds), and exits there, before any flight; one already flying dies with the parent."""
 
 
-def _kill_at(proc: subprocess.Popen, at_s: float, target: str) -> str:
+def _kill_at(proc: subprocess.Popen, workdir: Path, at_s: float, target: str) -> str:
     """SIGKILL ``target`` (``parent``, or ``worker`` when one exists) ``at_s`` after the start;
     wait for the parent's end. Returns what was killed, or ``finished``."""
     start = time.monotonic()
@@ -316,7 +320,9 @@ def _kill_at(proc: subprocess.Popen, at_s: float, target: str) -> str:
     else:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-    _assert_no_orphans(children)
+    landed = _tree(workdir) if workdir.exists() else {}
+    _assert_no_orphans(children, STARTING_S)
+    assert (_tree(workdir) if workdir.exists() else {}) == landed, "written after the parent's end"
     return "worker" if workers else "parent"
 
 
@@ -333,7 +339,7 @@ def test_soak_random_kills_end_in_the_uninterrupted_result(tmp_path) -> None:
     killed = []
     for at_s, target in moments:
         proc = _dagger(workdir, SOAK, log)
-        what = _kill_at(proc, at_s, target)
+        what = _kill_at(proc, workdir, at_s, target)
         killed.append((round(at_s, 1), what))
         if what == "finished" or proc.returncode == 0:  # it landed before the kill: check, start anew
             assert proc.returncode == 0, log.read_text()[-3000:]
