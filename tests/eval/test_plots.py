@@ -27,7 +27,7 @@ def test_boxplot_and_histograms_from_metrics_json(tmp_path):
 
 
 def test_flight_result_round_trip_and_map(tmp_path):
-    spec = FlightSpec(key="it1-r2-0", controller="runs/x",
+    spec = FlightSpec(key="it1-r2-0", controller=str(tmp_path / "runs" / "x"),
                       conditions=FlightConditions(row=2, row_length=10.0))
     xy = np.c_[np.linspace(-2, 10, 50), np.full(50, 9.15)]
     pilot = np.arange(50) > 30

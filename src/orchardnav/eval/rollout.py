@@ -12,6 +12,7 @@ killed batch resumes where it stopped.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import json
 import logging
 import multiprocessing as mp
@@ -34,6 +35,7 @@ from orchardnav.data.schema import EpisodeMeta
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.metrics import flight_metrics
 from orchardnav.models.registry import load_controller
+from orchardnav.paths import resolved_path, stored_path
 from orchardnav.pilot.shared_control import FlightLog, PilotConfig, SimulatedPilot, fly
 from orchardnav.progress import interactive, progress_bar
 from orchardnav.sim.config import SimConfig
@@ -163,8 +165,8 @@ def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResul
         rec = Recorder(shard, codec=cfg.codec, fsync_interval_s=None)
         rec.begin_episode(EpisodeMeta.simulated(
             spec.conditions, controller="expert" if agent is None else spec.controller_name,
-            checkpoint=spec.controller, seed=spec.seed, iteration=spec.iteration,
-            tags=(*spec.tags, f"flight:{spec.key}"), config=to_dict(spec),
+            checkpoint=spec_doc(spec, out_dir)["controller"], seed=spec.seed, iteration=spec.iteration,
+            tags=(*spec.tags, f"flight:{spec.key}"), config=spec_doc(spec, out_dir),
         ))
         on_tick = rec.append
 
@@ -203,8 +205,8 @@ def save_result(out_dir: Path, result: FlightResult) -> None:
     with open(tmp, "wb") as f:
         np.savez(f, xy_world=result.xy_world, pilot=result.pilot, commands=result.commands)
     os.replace(tmp, folder / f"{result.spec.key}.npz")
-    doc = {"spec": to_dict(result.spec), "metrics": result.metrics,
-           "shard": str(result.shard) if result.shard else None}
+    doc = {"spec": spec_doc(result.spec, out_dir), "metrics": result.metrics,
+           "shard": stored_path(result.shard, out_dir) if result.shard else None}
     tmp = folder / f".{result.spec.key}.json.tmp"
     tmp.write_text(json.dumps(doc, indent=1))
     os.replace(tmp, folder / f"{result.spec.key}.json")
@@ -220,8 +222,26 @@ def load_result(out_dir: Path, key: str) -> FlightResult | None:
     with np.load(folder / f"{key}.npz") as z:
         xy, pilot, commands = z["xy_world"], z["pilot"], z["commands"]
     spec = from_dict(FlightSpec, doc["spec"])
+    if spec.controller:
+        spec = dataclasses.replace(spec, controller=str(resolved_path(spec.controller, out_dir)))
     return FlightResult(spec, doc["metrics"], xy, pilot, commands,
-                        Path(doc["shard"]) if doc.get("shard") else None)
+                        resolved_path(doc["shard"], out_dir) if doc.get("shard") else None)
+
+
+def spec_doc(spec: FlightSpec, out_dir: Path) -> dict[str, Any]:
+    """``spec`` as plain data with its controller's path relative to ``out_dir``."""
+    doc = to_dict(spec)
+    if spec.controller:
+        doc["controller"] = stored_path(spec.controller, out_dir)
+    return doc
+
+
+def _same_flight(a: FlightSpec, b: FlightSpec) -> bool:
+    if (a.controller is None) != (b.controller is None):
+        return False
+    if a.controller is not None and Path(a.controller).resolve() != Path(b.controller).resolve():
+        return False
+    return {**to_dict(a), "controller": None} == {**to_dict(b), "controller": None}
 
 
 # -- many flights --------------------------------------------------------------------------------
@@ -317,10 +337,17 @@ def run_flights(
     todo = []
     for s in specs:
         done = load_result(out_dir, s.key)
-        if done is not None:
-            results[s.key] = done
-        else:
+        if done is None:
             todo.append(s)
+        elif not _same_flight(done.spec, s):
+            a, b = to_dict(done.spec), to_dict(s)
+            differ = sorted(k for k in a if a[k] != b[k])
+            raise OrchardNavError(
+                f"{out_dir}: holds flight {s.key} flown otherwise (differs in {differ}); "
+                f"pick another output folder for these flights"
+            )
+        else:
+            results[s.key] = done
     bar = progress_bar(total=len(specs), initial=len(results), desc=desc, disable=not progress, leave=False)
     try:
         if todo and (workers == 1 or len(todo) == 1):

@@ -42,6 +42,7 @@ from orchardnav.imitation.plan import FINAL, iteration_dir
 from orchardnav.imitation.profile import DaggerProfile
 from orchardnav.imitation.steps import aggregate, fit, label, roll_out
 from orchardnav.lock import LOCK_NAME, FolderLock
+from orchardnav.paths import resolved_path, stored_path
 from orchardnav.progress import progress_bar
 
 log = logging.getLogger(__name__)
@@ -190,13 +191,13 @@ def _run_dagger(workdir: Path, profile: DaggerProfile, workers: int | None, prog
                 _write_json(agg, {"episodes": aggregate(workdir, results), **counts})
             if not (here / "fit.json").exists():
                 run = fit(profile, k, workdir)
-                _write_json(here / "fit.json", {"policy": str(run)})
+                _write_json(here / "fit.json", {"policy": stored_path(run, workdir)})
             doc = iteration_metrics(results, counts)
             doc["iteration"] = k
-            doc["controller_flown"] = str(policy) if policy else None
-            doc["policy_fitted"] = str(here / "policy")
+            doc["controller_flown"] = stored_path(policy, workdir) if policy else None
+            doc["policy_fitted"] = stored_path(here / "policy", workdir)
             _write_json(metrics_path, doc)
-        policy = Path(json.loads((here / "fit.json").read_text())["policy"])
+        policy = resolved_path(json.loads((here / "fit.json").read_text())["policy"], workdir)
         rate = json.loads(metrics_path.read_text()).get("rollouts", {}).get("intervention_rate")
         if rate is not None:
             bar.set_postfix(intervention_rate=f"{rate:.3f}")
@@ -208,7 +209,7 @@ def _run_dagger(workdir: Path, profile: DaggerProfile, workers: int | None, prog
             draw_maps(results, here / "maps")
             doc = iteration_metrics(results)
             doc["iteration"] = FINAL
-            doc["controller_flown"] = str(policy)
+            doc["controller_flown"] = stored_path(policy, workdir)
             _write_json(here / "metrics.json", doc)
     summary = summarize(workdir)
     draw_plots(workdir)
@@ -240,7 +241,7 @@ def summarize(workdir: str | Path) -> dict[str, Any]:
             "frames_added": doc.get("labels", {}).get("frames"),
             "policy": doc.get("policy_fitted"),
         })
-    return {"profile": profile.name, "controller": profile.controller, "workdir": str(workdir.resolve()),
+    return {"profile": profile.name, "controller": profile.controller,
             "iterations": rows}
 
 
