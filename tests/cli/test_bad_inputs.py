@@ -1,9 +1,11 @@
 """Bad user input, one row a case: every command refuses it in one line and leaves no trace.
 
-Each row prepares its inputs in a fresh folder, then runs ``python -m orchardnav.cli.main …``
-there in a subprocess. The call must exit with code 2, print exactly one line on stderr that
-names the thing at fault (the path, flag or field), show no traceback, and leave the folder's
-file tree (names, sizes, modification times) as it was.
+Each row prepares its inputs in a fresh folder, then runs the command line there, in this
+process, through `orchardnav.cli.main.run` (what ``python -m orchardnav.cli.main`` runs; a few
+rows go through a real subprocess too, `test_the_installed_command_says_the_same`). The call must
+exit with code 2, print exactly one line on stderr that names the thing at fault (the path, flag
+or field), raise nothing (no traceback), and leave the folder's file tree (names, sizes,
+modification times) as it was.
 """
 
 from __future__ import annotations
@@ -209,8 +211,39 @@ def tree(root: Path) -> dict[str, tuple[int, int]]:
     return out
 
 
+def check(row: Case, code: int, stdout: str, stderr: str) -> None:
+    said = stdout + stderr
+    assert "Traceback" not in said, said
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert code == 2, said
+    assert len(lines) == 1 and lines[0].startswith("orchardnav: error: "), said
+    for name in row.names:
+        assert name in lines[0], f"{name!r} not named in: {lines[0]}"
+
+
 @pytest.mark.parametrize("row", CASES)
-def test_bad_input_is_one_line_and_leaves_nothing(row: Case, tmp_path: Path) -> None:
+def test_bad_input_is_one_line_and_leaves_nothing(row: Case, tmp_path: Path, monkeypatch, capsys) -> None:
+    from orchardnav.cli.main import run
+
+    work = tmp_path / "work"
+    work.mkdir()
+    row.setup(work)
+    before = tree(work)
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("COLUMNS", "200")
+    code = run(list(row.args))
+    out = capsys.readouterr()
+    check(row, code, out.out, out.err)
+    assert tree(work) == before
+
+
+SUBPROCESS_CASES = [next(c for c in CASES if c.id.startswith(cmd))
+                    for cmd in ("world make", "data info", "train vae", "eval ttest", "dagger")]
+"""The first row of a few commands, also run as a real ``python -m orchardnav.cli.main``."""
+
+
+@pytest.mark.parametrize("row", SUBPROCESS_CASES)
+def test_the_installed_command_says_the_same(row: Case, tmp_path: Path) -> None:
     work = tmp_path / "work"
     work.mkdir()
     row.setup(work)
@@ -218,13 +251,7 @@ def test_bad_input_is_one_line_and_leaves_nothing(row: Case, tmp_path: Path) -> 
     env = {**os.environ, "COLUMNS": "200"}
     res = subprocess.run([sys.executable, "-m", "orchardnav.cli.main", *row.args], cwd=work,
                          capture_output=True, text=True, timeout=row.timeout_s, env=env)
-    said = res.stdout + res.stderr
-    assert "Traceback" not in said, said
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
-    assert res.returncode == 2, said
-    assert len(lines) == 1 and lines[0].startswith("orchardnav: error: "), said
-    for name in row.names:
-        assert name in lines[0], f"{name!r} not named in: {lines[0]}"
+    check(row, res.returncode, res.stdout, res.stderr)
     assert tree(work) == before
 
 

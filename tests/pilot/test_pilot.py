@@ -167,3 +167,15 @@ def test_demo_noise_config_rejects_bad_values():
         DemoNoiseConfig(tau_s=0.0)
     with pytest.raises(ValueError, match="demo noise"):
         DemoNoiseConfig(closed_width=1.5, open_width=1.0)
+
+
+def test_a_flight_that_turns_back_counts_its_furthest_point():
+    env = OrchardRowEnv(sim_config=SimConfig(image_width=16, image_height=16, max_time_s=12.0),
+                        row_length=10.0)
+    try:
+        log = fly(env, ConstantController(1.0), None, seed=0)  # full left turn: it circles
+    finally:
+        env.close()
+    x = log.xy_world[:, 0]
+    assert x[-1] < x.max() - 0.3  # it came back
+    assert log.distance >= x.max() - x[0] - 1e-9 and log.distance >= 0

@@ -35,25 +35,34 @@ def _register() -> None:
 _register()
 
 
-def main() -> None:
-    """Entry point: a project error becomes one line on stderr and exit code 2.
+def run(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv`` (default: the process's) and return its exit code.
 
-    Commands check the user's paths at the edge, naming the flag or file at fault; an OS
-    error on a path that slipped past those checks (permission denied, disk full) is the
-    last line of defence: one line naming the file, exit code 2, no traceback.
+    A project error becomes one line on stderr and exit code 2. Commands check the user's paths
+    at the edge, naming the flag or file at fault; an OS error on a path that slipped past those
+    checks (permission denied, disk full) is the last line of defence: one line naming the
+    file, exit code 2, no traceback.
     """
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL's start-up notice
     try:
-        app()
+        app(args=argv, prog_name="orchardnav")
+    except SystemExit as exc:  # click ends every command this way
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except OrchardNavError as exc:
         print(f"orchardnav: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        return 2
     except OSError as exc:
         if exc.filename is None:  # not about a path (a broken pipe, a socket): a bug to see
             raise
         print(f"orchardnav: error: {exc.filename}: {exc.strerror or exc}", file=sys.stderr)
-        sys.exit(2)
+        return 2
+    return 0
+
+
+def main() -> None:
+    """Entry point of the ``orchardnav`` command (see `run`)."""
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL's start-up notice
+    sys.exit(run())
 
 
 if __name__ == "__main__":

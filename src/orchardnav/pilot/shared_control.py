@@ -155,7 +155,8 @@ class FlightLog:
     Attributes:
         xy_world: (N, 2) positions, world ENU, m.  pilot: (N,) True where the pilot flew.
         commands: (N,) commands that flew.  outcome: ``complete``, ``collision`` or ``timeout``.
-        distance: distance flown along the row, m.  time: flight time, s.
+        distance: how far along the row the flight got, m: its furthest point from the start
+            (a drone that turns back has failed where it turned).  time: flight time, s.
         interventions: number of take-overs.  row: flight row.
     """
 
@@ -249,7 +250,7 @@ def fly(
     speed = env.sim.speed  # type: ignore[union-attr]
     xy, flown, commands, fail = [], [], [], []
     interventions, pilot_flying = 0, agent is None
-    x_start = float(info["progress"])
+    x_start = furthest = float(info["progress"])
     while True:
         pilot_cmd = pilot.command(env.sim) if pilot is not None else math.nan  # type: ignore[arg-type]
         if agent is not None and pilot is not None:
@@ -273,6 +274,7 @@ def fly(
         flown.append(pilot_flying)
         commands.append(cmd)
         obs, _, terminated, truncated, info = env.step(np.array([cmd], dtype=np.float32))
+        furthest = max(furthest, float(info["progress"]))
         if terminated or truncated:
             break
     outcome = info.get("outcome", "timeout")
@@ -283,7 +285,7 @@ def fly(
         np.array(flown, dtype=bool),
         np.array(commands),
         outcome,
-        float(info["progress"]) - x_start,
+        furthest - x_start,
         float(info["time"]),
         interventions,
         int(info["row"]),
