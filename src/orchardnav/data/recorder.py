@@ -79,25 +79,6 @@ def lock_dataset(root: Path) -> int:
     return fd
 
 
-def is_locked(root: Path) -> bool:
-    """True when a live process holds the dataset's writer lock."""
-    path = root / LOCK_FILE
-    if not path.exists():
-        return False
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return True
-    except OSError:
-        return False
-    else:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        return False
-    finally:
-        os.close(fd)
-
-
 def recover_episode(root: Path, episode_id: int) -> None:
     """Turn a cut episode's journal into its tick table and mark it ``incomplete``.
 

@@ -14,8 +14,9 @@ from orchardnav.config import to_dict
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.metrics import command_histogram, pooled_metrics
 from orchardnav.eval.plots import flight_map
-from orchardnav.eval.rollout import FlightSpec, RolloutConfig, run_flights
+from orchardnav.eval.rollout import FlightSpec, RolloutConfig, check_workers, run_flights
 from orchardnav.lock import FolderLock
+from orchardnav.paths import make_folder
 from orchardnav.world.conditions import FlightConditions
 
 EVAL_ROWS = (6, 7)
@@ -62,14 +63,8 @@ def evaluate(
     except (ValueError, OrchardNavError) as exc:
         raise OrchardNavError(f"eval: {exc}") from exc
     out = Path(out)
-    if workers is not None and workers < 1:
-        raise OrchardNavError(f"eval: workers must be ≥ 1, got {workers}")
-    if out.exists() and not out.is_dir():
-        raise OrchardNavError(f"{out}: is a file, not a folder; pick another --out")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OrchardNavError(f"{out}: cannot make this folder ({exc.strerror})") from None
+    check_workers(workers)
+    make_folder(out, "folder", "--out")
     with FolderLock(out, "evaluation output"):  # one writer: a second is refused, changing nothing
         return _fly_and_measure(controller, out, base, flights, watch, seed, rollout, workers, progress)
 

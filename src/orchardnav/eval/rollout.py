@@ -236,12 +236,11 @@ def spec_doc(spec: FlightSpec, out_dir: Path) -> dict[str, Any]:
     return doc
 
 
-def _same_flight(a: FlightSpec, b: FlightSpec) -> bool:
-    if (a.controller is None) != (b.controller is None):
-        return False
-    if a.controller is not None and Path(a.controller).resolve() != Path(b.controller).resolve():
-        return False
-    return {**to_dict(a), "controller": None} == {**to_dict(b), "controller": None}
+def _differences(a: FlightSpec, b: FlightSpec) -> list[str]:
+    """The fields in which two specs differ, their controllers compared as resolved paths."""
+    da, db = ({**to_dict(x), "controller": x.controller and str(Path(x.controller).resolve())}
+              for x in (a, b))
+    return sorted(k for k in da if da[k] != db[k])
 
 
 # -- many flights --------------------------------------------------------------------------------
@@ -304,6 +303,15 @@ def _done(result: FlightResult, bar: Any) -> None:
                  "" if rate is None else f", {100 * rate:.1f} % pilot")
 
 
+def check_workers(workers: int | None) -> int:
+    """The number of roll-out processes: ``workers``, or one per core when None; < 1 is an error."""
+    if workers is None:
+        return default_workers()
+    if workers < 1:
+        raise OrchardNavError(f"workers must be ≥ 1, got {workers}")
+    return workers
+
+
 def run_flights(
     specs: Sequence[FlightSpec],
     cfg: RolloutConfig,
@@ -328,20 +336,16 @@ def run_flights(
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
         raise ValueError(f"flight keys must be unique, got {keys}")
+    workers = check_workers(workers)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    workers = default_workers() if workers is None else workers
-    if workers < 1:
-        raise ValueError(f"workers must be ≥ 1, got {workers}")
     results: dict[str, FlightResult] = {}
     todo = []
     for s in specs:
         done = load_result(out_dir, s.key)
         if done is None:
             todo.append(s)
-        elif not _same_flight(done.spec, s):
-            a, b = to_dict(done.spec), to_dict(s)
-            differ = sorted(k for k in a if a[k] != b[k])
+        elif differ := _differences(done.spec, s):
             raise OrchardNavError(
                 f"{out_dir}: holds flight {s.key} flown otherwise (differs in {differ}); "
                 f"pick another output folder for these flights"

@@ -37,12 +37,12 @@ from orchardnav.config import load_yaml, save_yaml, to_dict
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.metrics import command_histogram, pooled_metrics
 from orchardnav.eval.plots import command_histograms, flight_map, intervention_boxplot
-from orchardnav.eval.rollout import FlightResult
+from orchardnav.eval.rollout import FlightResult, check_workers
 from orchardnav.imitation.plan import FINAL, iteration_dir
 from orchardnav.imitation.profile import DaggerProfile
 from orchardnav.imitation.steps import aggregate, fit, label, roll_out
 from orchardnav.lock import LOCK_NAME, FolderLock
-from orchardnav.paths import resolved_path, stored_path
+from orchardnav.paths import make_folder, resolved_path, stored_path
 from orchardnav.progress import progress_bar
 
 log = logging.getLogger(__name__)
@@ -136,19 +136,12 @@ def run_dagger(
     holds a finished run is left as it is (not even locked) and its summary returned.
     """
     workdir = Path(workdir)
-    if workers is not None and workers < 1:
-        raise OrchardNavError(f"workers must be ≥ 1, got {workers}")
-    if workdir.exists() and not workdir.is_dir():
-        raise OrchardNavError(f"{workdir}: is a file, not a folder; pick another --workdir")
+    check_workers(workers)
     # Refusals and a finished workdir first, reading only: no lock file is left where no run goes.
     if workdir.is_dir() and _holds_profile(workdir, profile) and (workdir / SUMMARY_FILE).is_file():
         log.info("%s: already finished; nothing to do", workdir)
         return json.loads((workdir / SUMMARY_FILE).read_text())
-    made = _missing_folders(workdir)
-    try:
-        workdir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OrchardNavError(f"{workdir}: cannot make this workdir ({exc.strerror})") from None
+    made = make_folder(workdir, "workdir", "--workdir")
     lock = FolderLock(workdir, "workdir")
     unlocked_before = not lock.path.exists()
     with lock:
@@ -164,15 +157,6 @@ def run_dagger(
         if finished:  # another process finished it meanwhile
             return json.loads((workdir / SUMMARY_FILE).read_text())
         return _run_dagger(workdir, profile, workers, progress)
-
-
-def _missing_folders(folder: Path) -> list[Path]:
-    """``folder`` and its ancestors that do not exist, outermost first."""
-    missing = []
-    while not folder.exists() and folder != folder.parent:
-        missing.append(folder)
-        folder = folder.parent
-    return missing[::-1]
 
 
 def _run_dagger(workdir: Path, profile: DaggerProfile, workers: int | None, progress: bool) -> dict[str, Any]:
