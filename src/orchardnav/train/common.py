@@ -33,6 +33,7 @@ from orchardnav.models.checkpoint import (
     write_provenance,
     write_run_config,
 )
+from orchardnav.paths import make_folder
 
 log = logging.getLogger(__name__)
 
@@ -170,17 +171,7 @@ class _RunFolder:
 
     def open(self, out_dir: Path, fresh: bool) -> None:
         """Create ``out_dir`` if need be and lock it, before anything is written into it."""
-        try:
-            out_dir.mkdir(parents=True)
-            created = True
-        except FileExistsError:
-            if not out_dir.is_dir():
-                raise OrchardNavError(f"{out_dir}: not a directory (a run folder is)") from None
-            created = False
-        except OSError as exc:
-            raise OrchardNavError(
-                f"{out_dir}: cannot create the run folder ({exc.strerror})"
-            ) from None
+        created = out_dir in make_folder(out_dir, "run folder", "--out")
         had_lock = (out_dir / LOCK_NAME).exists()
         lock = FolderLock(out_dir, "run")
         try:
