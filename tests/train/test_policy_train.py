@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -138,3 +140,42 @@ def test_shuffled_commands_keep_the_magnitudes_and_lose_the_sign():
     assert abs(float(s.mean())) < 0.05 < float(c.mean())  # no sign left for a mirror flip to tie
     assert torch.equal(s, shuffled_commands(c, seed=3))
     assert not torch.equal(s, shuffled_commands(c, seed=4))
+
+
+def test_an_ensemble_flies_the_mean_of_its_members(vae_run, tiny_dataset, tmp_path):
+    from orchardnav.models.policy import PolicyConfig
+
+    cfg = tiny_policy_cfg(epochs=2)
+    cfg = dataclasses.replace(cfg, model=PolicyConfig(hidden=(32, 32), ensemble=3))
+    ctrl = load_controller(train_policy(vae_run, tiny_dataset, tmp_path / "e", cfg))
+    z, state = 0.1 * torch.randn(5, 8), ctrl.policy.normalizer.mean.expand(5, 6).clone()
+    members = ctrl.policy.member_commands(z, state)
+    assert members.shape == (3, 5)
+    assert torch.allclose(ctrl.policy(z, state), members.mean(0))
+    assert not torch.allclose(members[0], members[1])  # initialised apart
+
+
+def test_take_overs_can_weigh_more(vae_run, tiny_dataset, tmp_path, monkeypatch):
+    import orchardnav.train.policy as tp
+
+    seen = {}
+    real = tp.Trainer
+
+    def spy(task, tcfg, train_set, *a, **k):
+        seen["weights"] = train_set.weights.clone()
+        return real(task, tcfg, train_set, *a, **k)
+
+    monkeypatch.setattr(tp, "Trainer", spy)
+    plain = train_policy(vae_run, tiny_dataset, tmp_path / "a", tiny_policy_cfg(epochs=1))
+    assert torch.all(seen["weights"] == 1.0)
+    cfg = dataclasses.replace(tiny_policy_cfg(epochs=1), intervention_weight=3.0)
+    heavy = train_policy(vae_run, tiny_dataset, tmp_path / "b", cfg)
+    # iteration-1 episodes (odd ids) are the take-overs: 12 pilot ticks each
+    prov = read_provenance(heavy)
+    n_later = 12 * sum(1 for e in prov.train_episodes if e % 2 == 1)
+    assert int((seen["weights"] == 3.0).sum()) == n_later > 0
+    assert int((seen["weights"] == 1.0).sum()) == prov.n_train - n_later
+    wa, wb = _weights(plain), _weights(heavy)
+    assert not torch.equal(wa["policy.mlp.0.weight"], wb["policy.mlp.0.weight"])
+    with pytest.raises(ValueError, match="intervention_weight"):
+        PolicyTrainConfig(intervention_weight=0.0)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 from train_helpers import tiny_vae_cfg
@@ -58,3 +60,18 @@ def test_same_seed_same_weights_and_resume(tiny_dataset, tmp_path):
 def test_config_validation():
     with pytest.raises(ValueError, match="-1"):
         VAETrainConfig(beta=-1.0)
+
+
+def test_a_fine_tune_starts_from_the_given_vae(vae_run, tiny_dataset, tmp_path):
+    cfg = tiny_vae_cfg(epochs=1, lr=1e-9)  # a step too small to move: the start shows
+    tuned = train_vae(tiny_dataset, tmp_path / "ft", cfg, init_from=vae_run)
+    fresh = train_vae(tiny_dataset, tmp_path / "fresh", cfg)
+    start, a, b = (load_model(r, "vae").state_dict() for r in (vae_run, tuned, fresh))
+    key = "encoder.conv.0.weight" if "encoder.conv.0.weight" in start else next(iter(start))
+    assert torch.allclose(a[key], start[key], atol=1e-6)
+    assert not torch.allclose(b[key], start[key], atol=1e-6)
+    assert read_provenance(tuned).parent == str(vae_run.resolve())
+    other = tiny_vae_cfg(epochs=1)
+    other = dataclasses.replace(other, model=dataclasses.replace(other.model, latent_dim=4))
+    with pytest.raises(OrchardNavError, match="other sizes"):
+        train_vae(tiny_dataset, tmp_path / "bad", other, init_from=vae_run)

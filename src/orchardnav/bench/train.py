@@ -103,7 +103,7 @@ def bench_train(
             b = policy_batch
             if path == "latents":
                 lat = (torch.randn(b, 2, latent), torch.zeros(b, 2, latent),
-                       torch.randn(b, STATE_DIM), torch.rand(b) * 2 - 1)
+                       torch.randn(b, STATE_DIM), torch.rand(b) * 2 - 1, torch.ones(b))
                 batch_fn = lambda lat=lat: lat  # noqa: E731
                 steps = policy_steps
             else:

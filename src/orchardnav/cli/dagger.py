@@ -19,24 +19,37 @@ from orchardnav.models.registry import CONTROLLERS
 PROFILE_STYLE = FlagStyle(
     unprefixed=("conditions",),
     only=("controller", "iterations", "conditions", "demo_flights_per_row", "vae_flights_per_row",
-          "rollout_flights_per_row", "eval_flights_per_row", "retrain_vae", "seed"),
+          "rollout_flights_per_row", "eval_flights_per_row", "eval_flights", "retrain_vae",
+          "finetune_vae_epochs", "seed"),
     hidden=frozenset({("conditions", k) for k in ("row", "season", "time_of_day", "weather")}),
 )
 """The loop's scale and seed, and what every flight shares (orchard, row length, speed, height);
 rows, seasons, light and weather are the profile's plan."""
 
 
+def _pct(v: float | None) -> str:
+    return "-" if v is None else f"{100 * v:.1f} %"
+
+
 def _table(summary: dict) -> str:
+    evaluated = any(r.get("eval_intervention_rate") is not None for r in summary["iterations"])
     lines = [f"{'iteration':>9}  {'flights':>7}  {'interv. rate':>12}  {'per 100 m':>9}  "
-             f"{'m between failures':>18}  {'collisions':>10}  {'demos added':>11}"]
+             f"{'m between failures':>18}  {'collisions':>10}  {'demos added':>11}"
+             + (f"  {'eval: watched rate':>18}  {'alone m':>7}" if evaluated else "")]
     for r in summary["iterations"]:
         rate = "-" if r["intervention_rate"] is None else f"{100 * r['intervention_rate']:.1f} %"
         per = "-" if r["interventions_per_100m"] is None else f"{r['interventions_per_100m']:.2f}"
         mdbf = "-" if r["mean_distance_between_failures_m"] is None else (
             f"{r['mean_distance_between_failures_m']:.1f}")
         demos = "-" if r["demonstrations_added"] is None else str(r["demonstrations_added"])
-        lines.append(f"{r['iteration']!s:>9}  {r['flights']:>7}  {rate:>12}  {per:>9}  {mdbf:>18}  "
-                     f"{r['collisions']:>10}  {demos:>11}")
+        line = (f"{r['iteration']!s:>9}  {r['flights']:>7}  {rate:>12}  {per:>9}  {mdbf:>18}  "
+                f"{r['collisions']:>10}  {demos:>11}")
+        if evaluated:
+            alone = "-" if r.get("alone_distance_m") is None else f"{r['alone_distance_m']:.1f}"
+            line += f"  {_pct(r.get('eval_intervention_rate')):>18}  {alone:>7}"
+        lines.append(line)
+    if evaluated:
+        lines.append("eval: the policy fitted at that iteration, on its own flights (watched, and alone)")
     return "\n".join(lines)
 
 

@@ -7,15 +7,18 @@ configs.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
 
 import typer
 
-from orchardnav.cli.flags import FlagStyle, build_config, command_with_configs, param
+from orchardnav.cli.dagger import PROFILE_STYLE
+from orchardnav.cli.flags import FlagStyle, build_config, command_with_configs, command_with_flags, param
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.evaluate import EVAL_ROWS, evaluate
+from orchardnav.imitation.profile import PROFILES, DaggerProfile
 from orchardnav.sim.config import SimConfig
 from orchardnav.world.conditions import FlightConditions
 
@@ -65,6 +68,36 @@ app.command("fly")(command_with_configs(
     ],
     _fly,
     "Fly CONTROLLER along rows and write per-flight and pooled metrics and a map per flight.",
+))
+
+
+def _seeds(kw: dict[str, Any], values: dict[str, Any]) -> None:
+    from orchardnav.imitation.profile import get_profile
+    from orchardnav.imitation.seeds import SEEDS_FILE, format_table, run_seeds
+
+    profile = build_config(DaggerProfile, None, values, get_profile(kw["profile"]), SWEEP_STYLE)
+    table = run_seeds(kw["workdir"], profile, ints(kw["seeds"], "--seeds"), kw["workers"], kw["progress"])
+    typer.echo(format_table(table))
+    typer.echo(f"results: {Path(kw['workdir']).resolve() / SEEDS_FILE} (seeds.png, seed_S/)")
+
+
+SWEEP_STYLE = dataclasses.replace(
+    PROFILE_STYLE, only=tuple(k for k in PROFILE_STYLE.only or () if k != "seed"))
+"""The loop's flags but ``--seed``: ``--seeds`` lists them."""
+
+app.command("seeds")(command_with_flags(
+    DaggerProfile,
+    [
+        param("workdir", Path, typer.Option(..., "--workdir", help="Folder of the sweep: seed_S/ per seed.")),
+        param("seeds", str, typer.Option("0,1,2", help="Comma-separated seeds, one loop run each.")),
+        param("profile", str, typer.Option("quick", help=f"One of {', '.join(PROFILES)}.")),
+        param("workers", int | None, typer.Option(None, help="Roll-out processes (default: the cores).")),
+        param("progress", bool, typer.Option(True, help="Progress bars (on a terminal).")),
+    ],
+    _seeds,
+    "Run the imitation loop once per seed (resumable) and print its results per seed with their "
+    "mean and spread, and Welch's t-test of the last iteration against the first.",
+    SWEEP_STYLE,
 ))
 
 

@@ -170,7 +170,7 @@ class Demonstrations(_CachedFrames):
             raise OrchardNavError(f"label must be 'command' or 'pilot_command', got {label!r}")
         selection = ds.select_mask(controlled_by=controlled_by, max_iteration=max_iteration,
                                    tags=tags, episodes=episodes)
-        states, commands, kept = [], [], []
+        states, commands, iterations, kept = [], [], [], []
         for eid, ii in selection:
             df = ds.episode_ticks(eid)
             lab = df[label].to_numpy(np.float32)[ii]
@@ -179,6 +179,7 @@ class Demonstrations(_CachedFrames):
             kept.append((eid, ii))
             states.append(df[list(STATE_NAMES)].to_numpy(np.float32)[ii])
             commands.append(lab[ok])
+            iterations.append(df["iteration"].to_numpy(np.int64)[ii])
         super().__init__(ds, kept, size, cache_dir, progress)
         nonempty = [k for k, (_, ii) in enumerate(kept) if len(ii)]
         self.states = torch.from_numpy(
@@ -187,6 +188,9 @@ class Demonstrations(_CachedFrames):
         self.commands = torch.from_numpy(
             np.concatenate([commands[k] for k in nonempty]) if nonempty
             else np.zeros(0, np.float32))  # (N,)
+        self.iterations = torch.from_numpy(
+            np.concatenate([iterations[k] for k in nonempty]) if nonempty
+            else np.zeros(0, np.int64))  # (N,) imitation iteration of each tick
 
     def __getitem__(self, i: int) -> Sample:
         i = self._check(i)

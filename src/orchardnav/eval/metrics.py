@@ -133,6 +133,22 @@ def pooled_metrics(flights: Sequence[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def alone_metrics(flights: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Flights the agent flew alone, from their ``flight_metrics``: how far each got along the
+    row before its failure (a collision, or a timeout: turned back or stuck), m; a flight that
+    reached the row's end is censored at its length."""
+    distances = [float(f["distance_m"]) for f in flights]
+    return {
+        "flights": len(flights),
+        "distances_m": distances,
+        "distance_m_mean": float(np.mean(distances)) if distances else 0.0,
+        "distance_m_std": float(np.std(distances, ddof=1)) if len(distances) > 1 else 0.0,
+        "completed": sum(f["outcome"] == "complete" for f in flights),
+        "collisions": sum(f["outcome"] == "collision" for f in flights),
+        "timeouts": sum(f["outcome"] == "timeout" for f in flights),
+    }
+
+
 def welch_ttest(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
     """Welch's two-sample t-test (unequal variances), two-sided: t, p and degrees of freedom.
 

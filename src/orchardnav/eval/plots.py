@@ -78,3 +78,32 @@ def command_histograms(metrics_paths: Sequence[str | Path], path: str | Path) ->
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def seed_plot(table: dict, path: str | Path) -> Path:
+    """A seed sweep (`imitation.seeds.seed_table`): the intervention rate per iteration, and with
+    evaluation flights each policy's watched rate and distance alone; a line per seed, the mean
+    bold."""
+    cols, seeds = table["columns"], table["per_seed"]
+    panels = [("rate", "training flights: intervention rate (%)", 100.0)]
+    if any(v is not None for s in seeds.values() for v in s["eval_rate"].values()):
+        panels += [("eval_rate", "evaluation, watched: intervention rate (%)", 100.0),
+                   ("alone_m", "evaluation, alone: distance (m)", 1.0)]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False)
+    for ax, (what, title, scale) in zip(axes[0], panels, strict=True):
+        keys = cols[what]
+        x = np.arange(len(keys))
+        for seed, s in seeds.items():
+            y = [np.nan if s[what].get(k) is None else scale * s[what][k] for k in keys]
+            ax.plot(x, y, marker="o", alpha=0.5, label=f"seed {seed}")
+        means = [table["spread"][what][k]["mean"] for k in keys]
+        mean = [np.nan if m is None else scale * m for m in means]
+        ax.plot(x, mean, color="k", linewidth=2.5, label="mean")
+        ax.set_xticks(x, [k.replace("_", " ") for k in keys])
+        ax.set_title(title, fontsize=9)
+        ax.set_ylim(bottom=0)
+    axes[0][0].legend(fontsize=7)
+    path = Path(path)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path

@@ -17,6 +17,7 @@ Workdir layout::
     W/dataset/            the flight dataset: every iteration's episodes (tag ``flight:<key>``)
     W/iter_K/flights/     per flight: <key>.json (spec, metrics), <key>.npz (track)
     W/iter_K/aggregate.json, vae/ (iteration 0), policy/, metrics.json, maps/<key>.png
+    W/iter_K/eval/        with eval_flights: the policy fitted at K flown watched and alone
     W/final/              the last policy flown once more (evaluation, not aggregated)
     W/summary.json        written last: intervention rate per iteration; its presence = finished
     W/intervention_rate.png, W/commands.png
@@ -35,12 +36,12 @@ import numpy as np
 
 from orchardnav.config import load_yaml, save_yaml, to_dict
 from orchardnav.errors import OrchardNavError
-from orchardnav.eval.metrics import command_histogram, pooled_metrics
+from orchardnav.eval.metrics import alone_metrics, command_histogram, pooled_metrics
 from orchardnav.eval.plots import command_histograms, flight_map, intervention_boxplot
 from orchardnav.eval.rollout import FlightResult, check_workers
-from orchardnav.imitation.plan import FINAL, iteration_dir
+from orchardnav.imitation.plan import EVAL_DIR, FINAL, iteration_dir
 from orchardnav.imitation.profile import DaggerProfile
-from orchardnav.imitation.steps import aggregate, fit, label, roll_out
+from orchardnav.imitation.steps import aggregate, evaluate_policy, fit, label, roll_out
 from orchardnav.lock import LOCK_NAME, FolderLock
 from orchardnav.paths import make_folder, resolved_path, stored_path
 from orchardnav.progress import progress_bar
@@ -70,6 +71,19 @@ def iteration_metrics(results: list[FlightResult], counts: dict[str, int] | None
     if counts is not None:
         doc["labels"] = counts
     return doc
+
+
+def eval_metrics(results: list[FlightResult]) -> dict[str, Any]:
+    """A policy's evaluation metrics JSON: its watched flights pooled, its flights alone."""
+    watched = [r for r in results if r.spec.mode == "shared"]
+    alone = [r for r in results if r.spec.mode == "alone"]
+    return {
+        "flights": [{"key": r.spec.key, "row": r.spec.conditions.row, "season": r.spec.conditions.season,
+                     "time_of_day": r.spec.conditions.time_of_day, "weather": r.spec.conditions.weather,
+                     **r.metrics} for r in results],
+        "watched": pooled_metrics([r.metrics for r in watched]),
+        "alone": alone_metrics([r.metrics for r in alone]),
+    }
 
 
 def draw_maps(results: list[FlightResult], folder: Path) -> None:
@@ -182,6 +196,11 @@ def _run_dagger(workdir: Path, profile: DaggerProfile, workers: int | None, prog
             doc["policy_fitted"] = stored_path(here / "policy", workdir)
             _write_json(metrics_path, doc)
         policy = resolved_path(json.loads((here / "fit.json").read_text())["policy"], workdir)
+        if profile.eval_flights and not (here / EVAL_DIR / "metrics.json").exists():
+            results = evaluate_policy(profile, k, workdir, policy, workers, progress)
+            draw_maps(results, here / EVAL_DIR / "maps")
+            _write_json(here / EVAL_DIR / "metrics.json",
+                        {"iteration": k, "policy": stored_path(policy, workdir), **eval_metrics(results)})
         rate = json.loads(metrics_path.read_text()).get("rollouts", {}).get("intervention_rate")
         if rate is not None:
             bar.set_postfix(intervention_rate=f"{rate:.3f}")
@@ -203,7 +222,8 @@ def _run_dagger(workdir: Path, profile: DaggerProfile, workers: int | None, prog
 
 def summarize(workdir: str | Path) -> dict[str, Any]:
     """Per iteration: intervention rate (pooled and per flight), interventions/100 m, distance
-    between failures, demonstrations added; read from the iterations' metrics JSON."""
+    between failures, demonstrations added, and with ``eval_flights`` the fitted policy's
+    evaluation (watched rate, distance alone); read from the iterations' metrics JSON."""
     workdir = Path(workdir)
     profile = load_yaml(DaggerProfile, workdir / PROFILE_FILE)
     rows = []
@@ -224,9 +244,23 @@ def summarize(workdir: str | Path) -> dict[str, Any]:
             "demonstrations_added": doc.get("labels", {}).get("demonstrations"),
             "frames_added": doc.get("labels", {}).get("frames"),
             "policy": doc.get("policy_fitted"),
+            **_eval_summary(workdir / name / EVAL_DIR / "metrics.json"),
         })
     return {"profile": profile.name, "controller": profile.controller,
             "iterations": rows}
+
+
+def _eval_summary(path: Path) -> dict[str, Any]:
+    """The summary's entries for a policy's evaluation flights (None where there were none)."""
+    if not path.exists():
+        return {"eval_intervention_rate": None, "eval_intervention_rates": None,
+                "alone_distance_m": None, "alone_distances_m": None, "alone_completed": None}
+    doc = json.loads(path.read_text())
+    return {"eval_intervention_rate": doc["watched"]["intervention_rate"],
+            "eval_intervention_rates": doc["watched"]["intervention_rates"],
+            "alone_distance_m": doc["alone"]["distance_m_mean"],
+            "alone_distances_m": doc["alone"]["distances_m"],
+            "alone_completed": doc["alone"]["completed"]}
 
 
 def metrics_paths(workdir: Path) -> list[Path]:

@@ -27,15 +27,23 @@ def iteration_dir(workdir: Path, iteration: int | str) -> Path:
     return Path(workdir) / (iteration if isinstance(iteration, str) else f"iter_{iteration}")
 
 
-def condition_plan(profile: DaggerProfile, n: int, seed: list[int]) -> list[tuple[str, str, str]]:
+def condition_plan(
+    profile: DaggerProfile, n: int, seed: list[int], rotate_every: int = 0
+) -> list[tuple[str, str, str]]:
     """``n`` (season, time of day, weather) triples: the seasons in turn, and within each season
-    its (time, weather) pairs in a shuffled order, so no pair repeats until all are used."""
+    its (time, weather) pairs in a shuffled order, so no pair repeats until all are used.
+
+    ``rotate_every`` > 0 shifts the seasons by one after every that many triples: a plan of
+    flights that cycles over the rows then flies each row in every season in turn, even when
+    the number of rows is a multiple of the number of seasons.
+    """
     rng = np.random.default_rng(seed)
     pairs = [(t, w) for t in profile.times_of_day for w in profile.weathers]
     order = {s: rng.permutation(len(pairs)) for s in profile.seasons}
     out = []
     for k in range(n):
-        season = profile.seasons[k % len(profile.seasons)]
+        shift = k // rotate_every if rotate_every else 0
+        season = profile.seasons[(k + shift) % len(profile.seasons)]
         out.append((season, *pairs[order[season][(k // len(profile.seasons)) % len(pairs)]]))
     return out
 
@@ -80,4 +88,34 @@ def flight_specs(
             conditions=profile.conditions.replace(row=row, season=season, time_of_day=tod, weather=weather),
             seed=seed, iteration=min(it, profile.iterations + 1), tags=tags,
         ))
+    return specs
+
+
+EVAL_DIR = "eval"
+"""``W/iter_K/eval/``: the evaluation flights of the policy fitted at iteration K."""
+EVAL_MODES = ("watched", "alone")
+"""How each evaluation flight is flown: under the pilot's watch (``shared``), and alone."""
+
+
+def eval_specs(profile: DaggerProfile, iteration: int, controller_run: Path) -> list[FlightSpec]:
+    """The evaluation flights of the policy fitted at ``iteration`` (`DaggerProfile.eval_flights`).
+
+    Flight i flies row ``rows[i % len(rows)]``; its conditions and seed depend on (profile seed,
+    i) alone, so every policy of a run flies the same flights, and none of them is a training
+    flight. Each is flown twice: watched (key ``ev-i-watched``) and alone (``ev-i-alone``).
+    """
+    n = profile.eval_flights
+    conditions = condition_plan(profile, n, [profile.seed, 11], rotate_every=len(profile.rows))
+    specs = []
+    for i in range(n):
+        row = profile.rows[i % len(profile.rows)]
+        season, tod, weather = conditions[i]
+        for how in EVAL_MODES:
+            specs.append(FlightSpec(
+                key=f"ev-{i}-{how}", mode="shared" if how == "watched" else "alone",
+                controller=str(controller_run), controller_name=profile.controller,
+                conditions=profile.conditions.replace(row=row, season=season, time_of_day=tod,
+                                                      weather=weather),
+                seed=profile.seed * 1_000_003 + 800_000 + i, iteration=iteration, tags=("eval", how),
+            ))
     return specs

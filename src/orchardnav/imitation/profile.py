@@ -55,8 +55,15 @@ class DaggerProfile:
     """Iterations ≥ 1: agent flights per row under the pilot's watch."""
     eval_flights_per_row: int = 1
     """After the last iteration: flights per row of the final policy (not aggregated); 0: none."""
+    eval_flights: int = 0
+    """Evaluation flights of every fitted policy (iterations 0…N): each flown twice, alone and
+    under the pilot's watch, on the same rows, conditions and seeds for every policy, apart from
+    the training flights; measured, not aggregated. 0: none."""
     retrain_vae: bool = False
-    """Refit the VAE on all frames every iteration (the paper fits it once)."""
+    """Refit the VAE from scratch on all frames every iteration (the paper fits it once)."""
+    finetune_vae_epochs: int = 0
+    """Every iteration ≥ 1, go on fitting the last VAE on all frames so far (the agent's
+    too) for this many epochs; 0: the paper's VAE, fitted once on iteration 0's frames."""
     seed: int = 0
     """Seeds every flight and fit."""
     sim: SimConfig = field(default_factory=SimConfig)
@@ -77,7 +84,9 @@ class DaggerProfile:
             raise ValueError(f"rows must be one or more lane indices ≥ 0, got {self.rows}")
         if self.demo_flights_per_row < 1:
             raise ValueError(f"demo_flights_per_row must be ≥ 1, got {self.demo_flights_per_row}")
-        for name in ("vae_flights_per_row", "eval_flights_per_row"):
+        if self.retrain_vae and self.finetune_vae_epochs:
+            raise ValueError("retrain_vae and finetune_vae_epochs exclude each other")
+        for name in ("vae_flights_per_row", "eval_flights_per_row", "eval_flights", "finetune_vae_epochs"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be ≥ 0, got {getattr(self, name)}")
         if self.rollout_flights_per_row < 1:

@@ -5,6 +5,7 @@
     ids     = aggregate(workdir, results)                     # shards → the workdir's dataset
     run     = fit(profile, k, workdir)                        # VAE (iteration 0) + policy
 
+and, with ``eval_flights``, `evaluate_policy` flies the fitted policy on flights of its own.
 Each is idempotent on its workdir, so `imitation.loop.run_dagger` can resume a killed run.
 """
 
@@ -21,7 +22,7 @@ from orchardnav.data.recorder import Recorder
 from orchardnav.data.staging import add_episodes
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.rollout import FlightResult, RolloutConfig, run_flights
-from orchardnav.imitation.plan import FINAL, VAE_ONLY_TAG, flight_specs, iteration_dir
+from orchardnav.imitation.plan import EVAL_DIR, FINAL, VAE_ONLY_TAG, eval_specs, flight_specs, iteration_dir
 from orchardnav.imitation.profile import DaggerProfile
 from orchardnav.models.checkpoint import CONFIG_FILE, RESUME_FILE, WEIGHTS_FILE
 from orchardnav.train import default_config, train_baseline
@@ -55,6 +56,22 @@ def roll_out(
     record = iteration != FINAL
     return run_flights(specs, rollout_config(profile, record), iteration_dir(Path(workdir), iteration),
                        workers=workers, progress=progress, desc=f"iteration {iteration} flights")
+
+
+def evaluate_policy(
+    profile: DaggerProfile,
+    iteration: int,
+    workdir: str | Path,
+    policy_run: Path,
+    workers: int | None = None,
+    progress: bool = True,
+) -> list[FlightResult]:
+    """Fly the evaluation flights of the policy fitted at ``iteration`` (`plan.eval_specs`) into
+    ``W/iter_K/eval/``, resuming finished ones; not recorded, not aggregated."""
+    specs = eval_specs(profile, iteration, policy_run)
+    return run_flights(specs, rollout_config(profile, record=False),
+                       iteration_dir(Path(workdir), iteration) / EVAL_DIR, workers=workers,
+                       progress=progress, desc=f"policy {iteration} evaluation flights")
 
 
 def label(results: list[FlightResult]) -> dict[str, int]:
@@ -122,7 +139,8 @@ def _seeded(cfg: Any, seed: int) -> Any:
 def fit(profile: DaggerProfile, iteration: int, workdir: str | Path) -> Path:
     """Fit the controller on everything aggregated up to ``iteration``; returns the policy run.
 
-    The VAE (iteration 0, or every iteration with ``retrain_vae``) sees every frame; the policy
+    The VAE (iteration 0, or every iteration with ``retrain_vae``; fine-tuned every iteration
+    with ``finetune_vae_epochs``) sees every frame; the policy
     sees the pilot's ticks of every iteration ≤ ``iteration`` except ``vae-only`` flights.
     """
     workdir = Path(workdir)
@@ -139,6 +157,12 @@ def fit(profile: DaggerProfile, iteration: int, workdir: str | Path) -> Path:
     if iteration == 0 or profile.retrain_vae:
         _train(here / "vae", lambda resume: train_vae(ds, here / "vae", vae_cfg, episodes=frames,
                                                       resume=resume))
+    elif profile.finetune_vae_epochs:
+        last = vae_run_for(workdir, iteration - 1)
+        cfg = dataclasses.replace(vae_cfg, trainer=dataclasses.replace(
+            vae_cfg.trainer, epochs=profile.finetune_vae_epochs, seed=profile.seed + iteration))
+        _train(here / "vae", lambda resume: train_vae(ds, here / "vae", cfg, episodes=frames,
+                                                      resume=resume, init_from=last))
     vae_run = vae_run_for(workdir, iteration)
     pol_cfg = _seeded(profile.policy, profile.seed + iteration)
     return _train(here / "policy", lambda resume: train_policy(

@@ -28,8 +28,13 @@ class PolicyConfig:
     state_inputs: tuple[str, ...] = STATE_NAMES
     """State entries the policy sees (``keys.STATE_NAMES``; the paper: all). The others are
     zeroed after normalisation, so the weights keep their shape."""
+    ensemble: int = 1
+    """Independently initialised MLPs whose commands are averaged (paper: 1). Each is fitted
+    to the pilot's command on its own; the mean is what flies."""
 
     def __post_init__(self) -> None:
+        if self.ensemble < 1:
+            raise ValueError(f"ensemble must be >= 1, got {self.ensemble}")
         unknown = set(self.state_inputs) - set(STATE_NAMES)
         if unknown:
             raise ValueError(f"state_inputs {sorted(unknown)} unknown; expected some of {STATE_NAMES}")
@@ -73,31 +78,50 @@ class StateNormalizer(nn.Module):
 
 
 class LatentPolicy(nn.Module):
-    """MLP from the latent and the normalised state to a command in [-1, 1]."""
+    """MLP from the latent and the normalised state to a command in [-1, 1] (or the mean of
+    ``cfg.ensemble`` such MLPs)."""
 
     def __init__(self, cfg: PolicyConfig | None = None) -> None:
         super().__init__()
         self.cfg = cfg or PolicyConfig()
         self.normalizer = StateNormalizer(self.cfg.state_dim)
-        layers: list[nn.Module] = []
-        width = self.cfg.latent_dim + self.cfg.state_dim
-        for h in self.cfg.hidden:
-            layers += [nn.Linear(width, h), nn.ReLU()]
-            width = h
-        layers += [nn.Linear(width, 1), nn.Tanh()]
-        self.mlp = nn.Sequential(*layers)
+
+        def mlp() -> nn.Sequential:
+            layers: list[nn.Module] = []
+            width = self.cfg.latent_dim + self.cfg.state_dim
+            for h in self.cfg.hidden:
+                layers += [nn.Linear(width, h), nn.ReLU()]
+                width = h
+            return nn.Sequential(*layers, nn.Linear(width, 1), nn.Tanh())
+
+        # One MLP keeps the paper's parameter names (mlp.0.weight, …).
+        self.mlp: nn.Module = mlp() if self.cfg.ensemble == 1 else nn.ModuleList(
+            mlp() for _ in range(self.cfg.ensemble))
         keep = [name in self.cfg.state_inputs for name in STATE_NAMES][: self.cfg.state_dim]
         self.register_buffer("state_mask", torch.tensor(keep, dtype=torch.float32), persistent=False)
 
-    def forward(self, z: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """z: (B, latent_dim), state: (B, state_dim) raw → (B,) command in [-1, 1]."""
+    def member_commands(self, z: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """z: (B, latent_dim), state: (B, state_dim) raw → (K, B) each member's command."""
         s = self.normalizer(state.to(z.dtype)) * self.state_mask.to(z.dtype)  # (B, 6)
         x = torch.cat([z, s], dim=-1)  # (B, L + 6)
-        return self.mlp(x).squeeze(-1)
+        members = [self.mlp] if isinstance(self.mlp, nn.Sequential) else list(self.mlp)
+        return torch.stack([m(x).squeeze(-1) for m in members])
+
+    def forward(self, z: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """z: (B, latent_dim), state: (B, state_dim) raw → (B,) command in [-1, 1]."""
+        return self.member_commands(z, state).mean(0)
 
 
-def policy_loss(pred: torch.Tensor, command: torch.Tensor) -> dict[str, torch.Tensor]:
-    """MSE to the pilot's command (paper, Eq. 2)."""
-    mse = torch.mean((pred.float() - command.float()) ** 2)
+def policy_loss(
+    pred: torch.Tensor, command: torch.Tensor, weight: torch.Tensor | None = None
+) -> dict[str, torch.Tensor]:
+    """MSE to the pilot's command (paper, Eq. 2); pred (B,), or (K, B) for an ensemble's
+    members, each fitted on its own (the mean of their MSEs); ``weight`` (B,): a weighted mean."""
+    err = (pred.float() - command.float()) ** 2
+    if weight is None:
+        mse = torch.mean(err)
+    else:
+        w = weight.float().expand_as(err)
+        mse = (err * w).sum() / w.sum()
     return {"loss": mse, "mse": mse}
 

@@ -71,12 +71,19 @@ class PolicyTrainConfig:
     label: str = "pilot_command"
     """Target column: ``pilot_command`` (the pilot's own, also where a demonstration was
     perturbed) or ``command`` (what flew)."""
+    intervention_weight: float = 1.0
+    """Loss weight of the pilot's ticks of iterations ≥ 1 (the take-overs) against iteration
+    0's demonstrations (paper: 1, unweighted). Precomputed-latent path only."""
     shuffle_commands: bool = False
     """Control experiment: permute the training commands across samples, with random signs
     (breaks the link between frame and command; see `shuffled_commands`)."""
 
     def __post_init__(self) -> None:
         check_selection(self.controlled_by, self.label)
+        if not self.intervention_weight > 0:
+            raise ValueError(f"intervention_weight must be > 0, got {self.intervention_weight}")
+        if self.intervention_weight != 1.0 and not self.precompute_latents:
+            raise ValueError("intervention_weight needs precompute_latents")
 
 
 class LatentBatch(NamedTuple):
@@ -90,23 +97,26 @@ class LatentBatch(NamedTuple):
     """(B, 6) raw state, mirrored where the frame is."""
     command: torch.Tensor
     """(B,) target command, negated where the frame is mirrored."""
+    weight: torch.Tensor | None = None
+    """(B,) loss weight of each sample (None: all 1)."""
 
 
 class LatentSet(Dataset):
-    """Precomputed latents of the frames and their mirrors, with states and commands.
+    """Precomputed latents of the frames and their mirrors, with states, commands and weights.
 
-    Items: (mu (V, L), logvar (V, L), state (6,), command ()) with V = 2 (original, mirror)
-    or 1 (original only).
+    Items: (mu (V, L), logvar (V, L), state (6,), command (), weight ()) with V = 2 (original,
+    mirror) or 1 (original only).
     """
 
-    def __init__(self, mu, logvar, states, commands) -> None:
+    def __init__(self, mu, logvar, states, commands, weights=None) -> None:
         self.mu, self.logvar, self.states, self.commands = mu, logvar, states, commands
+        self.weights = torch.ones(len(commands)) if weights is None else weights
 
     def __len__(self) -> int:
         return self.states.shape[0]
 
     def __getitem__(self, i: int):
-        return self.mu[i], self.logvar[i], self.states[i], self.commands[i]
+        return self.mu[i], self.logvar[i], self.states[i], self.commands[i], self.weights[i]
 
 
 @torch.no_grad()
@@ -179,7 +189,7 @@ class PolicyTask(TrainTask):
     def prepare_batch(self, batch: Any, train: bool, rng: torch.Generator) -> LatentBatch:
         device = self.model.device
         if self.cfg.precompute_latents:
-            mu, logvar, state, command = (t.to(device, non_blocking=True) for t in batch)
+            mu, logvar, state, command, weight = (t.to(device, non_blocking=True) for t in batch)
             b, views = mu.shape[0], mu.shape[1]
             if train and views == 2 and self.cfg.augment.flip_p > 0:
                 flip = torch.rand(b, generator=rng, device=rng.device).to(device)
@@ -192,7 +202,8 @@ class PolicyTask(TrainTask):
             sign = torch.tensor(STATE_FLIP_SIGN, dtype=state.dtype, device=device)
             state = torch.where(flip.view(b, 1), state * sign, state)
             command = torch.where(flip, -command, command)
-            return LatentBatch(mu, logvar, state, command)
+            unweighted = self.cfg.intervention_weight == 1.0  # the paper's plain mean
+            return LatentBatch(mu, logvar, state, command, None if unweighted else weight)
         image = batch.image.to(device, non_blocking=True)
         state = batch.state.to(device, non_blocking=True)
         command = batch.command.to(device, non_blocking=True)
@@ -208,6 +219,9 @@ class PolicyTask(TrainTask):
         z = batch.mu
         if train and self.cfg.sample_latent:
             z = reparameterize(batch.mu, batch.logvar, rng)
+        if train:  # each member on its own; validation scores the mean, which is what flies
+            return policy_loss(self.model.policy.member_commands(z, batch.state), batch.command,
+                               batch.weight)
         return policy_loss(self.model.policy(z, batch.state), batch.command)
 
     def save_best(self, out_dir: Path) -> None:
@@ -296,6 +310,10 @@ def train_policy(
         if val_demos is not None and len(val_demos):
             val_set = encode_demonstrations(ctrl.encoder, val_demos, device, False,
                                             num_workers=workers, amp=amp, progress=tcfg.progress)
+    if cfg.intervention_weight != 1.0 and isinstance(train_set, LatentSet):
+        later = train_demos.iterations > 0  # (N,) the take-overs of iterations ≥ 1
+        train_set.weights = torch.where(later, cfg.intervention_weight, 1.0).float()
+        log.info("policy: %d take-over ticks weighted %g", int(later.sum()), cfg.intervention_weight)
     if cfg.shuffle_commands:
         labelled = train_set if isinstance(train_set, LatentSet) else train_demos
         labelled.commands = shuffled_commands(labelled.commands, tcfg.seed + 1)

@@ -19,7 +19,9 @@ import torch
 from orchardnav.config import to_dict
 from orchardnav.data.augment import AugmentConfig, augment_batch
 from orchardnav.data.torch import ImageFrames
+from orchardnav.errors import OrchardNavError
 from orchardnav.models.checkpoint import WEIGHTS_FILE, Provenance, RunConfig, save_weights
+from orchardnav.models.registry import load_model
 from orchardnav.models.vae import VAE, VAEConfig, to_model_range, vae_losses
 from orchardnav.train.common import finish_run, open_dataset, run_folder_guard, split, start_run
 from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask
@@ -112,6 +114,7 @@ def train_vae(
     episodes: list[int] | None = None,
     resume: bool = False,
     cache_dir: str | Path | None = None,
+    init_from: str | Path | None = None,
 ) -> Path:
     """Fit the VAE on every frame of ``data`` (all controllers: the VAE needs no labels).
 
@@ -122,6 +125,8 @@ def train_vae(
         episodes: episode ids to use (default all); split by episode into train/val.
         resume: continue a killed run in ``out_dir`` where it stopped.
         cache_dir: where the resized-frame cache lives (default inside the dataset).
+        init_from: a VAE run folder of the same sizes whose weights the fit starts from (a
+            fine-tune); default: fresh weights.
 
     Returns:
         ``out_dir``; its ``model.safetensors`` is the VAE with the lowest validation loss.
@@ -140,6 +145,7 @@ def train_vae(
         prov = Provenance(
             dataset=str(Path(ds.root).resolve()),
             train_episodes=tuple(train_ids), val_episodes=tuple(val_ids),
+            parent=str(Path(init_from).resolve()) if init_from is not None else "",
         )
         prov = start_run(out_dir, run_cfg, cfg, prov, resume=False)
     size = cfg.model.image_size
@@ -159,6 +165,12 @@ def train_vae(
         grid = torch.stack([source[int(i)] for i in idx])  # (G, 3, S, S) uint8
     torch.manual_seed(tcfg.seed)
     model = VAE(cfg.model)
+    if init_from is not None:
+        start: VAE = load_model(init_from, model="vae", device="cpu")
+        if start.cfg != cfg.model:
+            raise OrchardNavError(f"{init_from}: a VAE of other sizes ({start.cfg}) cannot start a "
+                                  f"fit of {cfg.model}")
+        model.load_state_dict(start.state_dict())
     task = VAETask(model, cfg, grid)
     Trainer(task, tcfg, train_set, val_set, out_dir).fit(resume=resume)
     return out_dir
