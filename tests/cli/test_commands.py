@@ -89,6 +89,20 @@ def test_eval_ttest_bad_files_are_one_line(tiny_workdir, tmp_path) -> None:
         assert res.stderr.strip().count("\n") == 0 and str(a) in res.stderr
 
 
+def test_eval_seeds_runs_the_loop_per_seed_and_tables_them(tmp_path) -> None:
+    out = invoke("eval", "seeds", "--workdir", str(tmp_path / "s"), "--seeds", "0,1", "--profile", "tiny",
+                 "--workers", "1", "--no-progress")
+    assert "mean ± sd" in out and "rate iter_1" in out
+    doc = json.loads((tmp_path / "s" / "seeds.json").read_text())
+    assert doc["seeds"] == [0, 1] and set(doc["per_seed"]) == {"0", "1"}
+    from orchardnav.config import load_yaml
+    from orchardnav.imitation import DaggerProfile
+
+    assert load_yaml(DaggerProfile, tmp_path / "s" / "seed_1" / "profile.yaml").seed == 1
+    bad = runner.invoke(app, ["eval", "seeds", "--workdir", str(tmp_path / "b"), "--seeds", "a,b"])
+    assert bad.exit_code != 0 and "--seeds" in str(bad.exception or bad.output)
+
+
 def test_sim_expert_flies_a_short_row(tmp_path) -> None:
     out = invoke("sim", "expert", "--out", str(tmp_path), "--presets", "walnut", "--row", "1",
                  "--frames", "2", "--weather", "windy", *TINY_FLIGHT)
@@ -122,6 +136,16 @@ def test_bench_sim_and_data_print_one_json_line(tmp_path) -> None:
 
 def test_every_command_has_help() -> None:
     for args in (["world", "make"], ["world", "map"], ["sim", "expert"], ["eval", "fly"], ["eval", "plots"],
-                 ["eval", "ttest"], ["dagger"], ["demo"], ["bench", "sim"], ["bench", "data"],
-                 ["bench", "train"]):
+                 ["eval", "seeds"], ["eval", "ttest"], ["dagger"], ["demo"], ["bench", "sim"],
+                 ["bench", "data"], ["bench", "train"]):
         assert "Usage" in invoke(*args, "--help"), args
+
+
+def test_dagger_paper_policy_flag_fits_one_mlp(tmp_path) -> None:
+    from orchardnav.config import load_yaml
+    from orchardnav.imitation import DaggerProfile
+
+    invoke("dagger", "--workdir", str(tmp_path / "w"), "--profile", "tiny", "--paper-policy",
+           "--iterations", "0", "--workers", "1", "--no-progress")
+    saved = load_yaml(DaggerProfile, tmp_path / "w" / "profile.yaml")
+    assert saved.policy.model.ensemble == 1 and saved.policy.trainer.patience == 5

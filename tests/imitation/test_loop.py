@@ -1,5 +1,6 @@
 """The imitation loop: a tiny profile (one short row, one iteration) end to end, resume, refusal."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -155,3 +156,25 @@ def test_condition_plan_takes_the_seasons_in_turn():
     plan = condition_plan(quick_profile(), 18, [0, 0])
     assert [c[0] for c in plan[:3]] == ["summer", "autumn", "winter"]
     assert len(set(plan)) == 18  # 3 seasons × 3 times × 2 weathers, none repeated
+
+
+def test_a_row_flown_again_is_flown_in_another_season():
+    profile = dataclasses.replace(quick_profile(), rollout_flights_per_row=3)
+    specs = flight_specs(profile, 1, "r")
+    for row in profile.rows:
+        seasons = [s.conditions.season for s in specs if s.conditions.row == row]
+        assert sorted(seasons) == sorted(profile.seasons), (row, seasons)
+    # One flight a row (the quick profile): the plan it always had.
+    one = flight_specs(quick_profile(), 1, "r")
+    assert [s.conditions.season for s in one] == ["summer", "autumn", "winter"] * 2
+
+
+def test_the_papers_policy_fitting_is_one_call_away():
+    from orchardnav.imitation.profile import paper_policy
+
+    quick, paper = quick_profile(), paper_policy(quick_profile())
+    assert quick.policy.model.ensemble == 5 and quick.policy.trainer.val_fraction == 0.0
+    assert paper.policy.model.ensemble == 1
+    assert (paper.policy.trainer.val_fraction, paper.policy.trainer.patience) == (0.1, 5)
+    # Nothing else changes: the flights, the VAE, the evaluation.
+    assert dataclasses.replace(paper, policy=quick.policy) == quick

@@ -62,15 +62,26 @@ def run(workdir: Path, profile: DaggerProfile, workers: int | None, progress: bo
     typer.echo(f"results: {Path(workdir).resolve()} (summary.json, intervention_rate.png, iter_*/maps/)")
 
 
-def _dagger(kw: dict[str, Any], values: dict[str, Any]) -> None:
-    from orchardnav.imitation.profile import get_profile
+def chosen_profile(kw: dict[str, Any], values: dict[str, Any], style: FlagStyle) -> DaggerProfile:
+    """The named profile, the paper's policy fitting if asked, then the flags given."""
+    from orchardnav.imitation.profile import get_profile, paper_policy
 
-    profile = build_config(DaggerProfile, None, values, get_profile(kw["profile"]), PROFILE_STYLE)
-    run(kw["workdir"], profile, kw["workers"], kw["progress"])
+    base = get_profile(kw["profile"])
+    if kw["paper_policy"]:
+        base = paper_policy(base)
+    return build_config(DaggerProfile, None, values, base, style)
+
+
+def _dagger(kw: dict[str, Any], values: dict[str, Any]) -> None:
+    run(kw["workdir"], chosen_profile(kw, values, PROFILE_STYLE), kw["workers"], kw["progress"])
 
 
 _WORKERS = param("workers", int | None, typer.Option(
     None, help="Roll-out processes (default: the number of cores)."))
+PAPER_POLICY = param("paper_policy", bool, typer.Option(
+    False, "--paper-policy", help="Fit the policy as the paper: one MLP, early stopping on held-out "
+                                  "episodes (the quick profile fits five on every episode; "
+                                  "docs/learning.md)."))
 
 dagger = command_with_flags(
     DaggerProfile,
@@ -81,6 +92,7 @@ dagger = command_with_flags(
             "quick", help=f"One of {', '.join(PROFILES)}: quick (2-core CPU, about 10 min), paper (the "
                           "paper's scale, for a GPU machine), tiny (seconds, for checks).")),
         _WORKERS,
+        PAPER_POLICY,
         param("progress", bool, typer.Option(True, help="Progress bars (on a terminal).")),
     ],
     _dagger,

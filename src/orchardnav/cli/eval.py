@@ -14,7 +14,7 @@ from typing import Any
 
 import typer
 
-from orchardnav.cli.dagger import PROFILE_STYLE
+from orchardnav.cli.dagger import PAPER_POLICY, PROFILE_STYLE, chosen_profile
 from orchardnav.cli.flags import FlagStyle, build_config, command_with_configs, command_with_flags, param
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.evaluate import EVAL_ROWS, evaluate
@@ -72,10 +72,9 @@ app.command("fly")(command_with_configs(
 
 
 def _seeds(kw: dict[str, Any], values: dict[str, Any]) -> None:
-    from orchardnav.imitation.profile import get_profile
     from orchardnav.imitation.seeds import SEEDS_FILE, format_table, run_seeds
 
-    profile = build_config(DaggerProfile, None, values, get_profile(kw["profile"]), SWEEP_STYLE)
+    profile = chosen_profile(kw, values, SWEEP_STYLE)
     table = run_seeds(kw["workdir"], profile, ints(kw["seeds"], "--seeds"), kw["workers"], kw["progress"])
     typer.echo(format_table(table))
     typer.echo(f"results: {Path(kw['workdir']).resolve() / SEEDS_FILE} (seeds.png, seed_S/)")
@@ -92,6 +91,7 @@ app.command("seeds")(command_with_flags(
         param("seeds", str, typer.Option("0,1,2", help="Comma-separated seeds, one loop run each.")),
         param("profile", str, typer.Option("quick", help=f"One of {', '.join(PROFILES)}.")),
         param("workers", int | None, typer.Option(None, help="Roll-out processes (default: the cores).")),
+        PAPER_POLICY,
         param("progress", bool, typer.Option(True, help="Progress bars (on a terminal).")),
     ],
     _seeds,

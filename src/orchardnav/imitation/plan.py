@@ -53,7 +53,8 @@ def flight_specs(
 ) -> list[FlightSpec]:
     """The flights of one iteration: the pilot's (iteration 0) or the agent's under watch.
 
-    Conditions vary across flights as in the paper, by `condition_plan`. The agent's flights
+    Conditions vary across flights as in the paper, by `condition_plan`; a row flown more than
+    once is flown in another season each time. The agent's flights
     take their conditions and seed from (profile seed, row, flight of the row) alone, so every
     iteration and the final evaluation fly the same flights (``docs/dagger.md`` says why).
     """
@@ -72,7 +73,8 @@ def flight_specs(
             plan += [(r, "shared", ("eval",) if final else ())] * n
     # A plan's k-th conditions do not depend on its length, so the agent's flights of every
     # iteration and of the final evaluation read the same list.
-    conditions = condition_plan(profile, len(plan), [profile.seed, 0 if demonstrating else 7])
+    conditions = condition_plan(profile, len(plan), [profile.seed, 0 if demonstrating else 7],
+                                rotate_every=len(profile.rows))
     specs, counts = [], {}
     for i, (row, mode, tags) in enumerate(plan):
         j = counts[row] = counts.get(row, -1) + 1

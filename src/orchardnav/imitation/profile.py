@@ -122,13 +122,22 @@ def paper_profile() -> DaggerProfile:
     )
 
 
+QUICK_ENSEMBLE = 5
+"""MLPs in the quick profile's policy (the paper: one; ``docs/learning.md`` says why five)."""
+
+
 def quick_profile() -> DaggerProfile:
     """Scaled down for a 2-core CPU: 20 m rows, one pilot flight per row, a 64×64 camera and a
     small VAE (latent 128, 30 epochs). The policy reads the latent mean: the posterior of a
     briefly trained VAE is close to the prior, so a sampled z is mostly noise. β is the paper's
     3 scaled by the pixel count (64² / 128²): the reconstruction term is summed over pixels, so
     on smaller frames the paper's β weighs the KL term more and the latent collapses
-    (``docs/dagger.md`` has the measurements)."""
+    (``docs/dagger.md`` has the measurements).
+
+    Two departures make its loop learn (``docs/learning.md``): the policy is fitted on every
+    demonstration for its 30 epochs (no episode held out, no early stopping on a few hundred
+    held-out ticks), and it is the mean of `QUICK_ENSEMBLE` MLPs. ``--paper-policy`` (see
+    `paper_policy`) puts the paper's back. Every fitted policy flies 12 evaluation flights."""
     trainer = TrainerConfig(epochs=30, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
     return DaggerProfile(
         name="quick",
@@ -143,9 +152,11 @@ def quick_profile() -> DaggerProfile:
             trainer=trainer,
             recon_grid=8,
         ),
+        eval_flights=12,
         policy=PolicyTrainConfig(
-            model=PolicyConfig(hidden=(256, 256), latent_dim=128, state_inputs=POLICY_STATE),
-            trainer=dataclasses.replace(trainer, epochs=30, batch_size=128, patience=5),
+            model=PolicyConfig(hidden=(256, 256), latent_dim=128, state_inputs=POLICY_STATE,
+                               ensemble=QUICK_ENSEMBLE),
+            trainer=dataclasses.replace(trainer, epochs=30, batch_size=128, val_fraction=0.0, patience=0),
             sample_latent=False,
         ),
     )
@@ -170,6 +181,15 @@ def tiny_profile() -> DaggerProfile:
                            trainer=trainer, recon_grid=0),
         policy=PolicyTrainConfig(model=PolicyConfig(hidden=(16, 16)), trainer=trainer),
     )
+
+
+def paper_policy(profile: DaggerProfile) -> DaggerProfile:
+    """``profile`` with the quick profile's departures in fitting the policy undone: one MLP,
+    early stopping on a held-out tenth of the episodes (patience 5), as before."""
+    policy = dataclasses.replace(
+        profile.policy, model=dataclasses.replace(profile.policy.model, ensemble=1),
+        trainer=dataclasses.replace(profile.policy.trainer, val_fraction=0.1, patience=5))
+    return dataclasses.replace(profile, policy=policy)
 
 
 PROFILES = {"paper": paper_profile, "quick": quick_profile, "tiny": tiny_profile}
