@@ -55,14 +55,18 @@ SUMMARY_FILE = "summary.json"
 # -- metrics and pictures ------------------------------------------------------------------------
 
 
+def flight_entry(r: FlightResult) -> dict[str, Any]:
+    """One flight in a metrics JSON: its key and conditions, then its metrics."""
+    c = r.spec.conditions
+    return {"key": r.spec.key, "row": c.row, "season": c.season, "time_of_day": c.time_of_day,
+            "weather": c.weather, **r.metrics}
+
+
 def iteration_metrics(results: list[FlightResult], counts: dict[str, int] | None = None) -> dict[str, Any]:
     """An iteration's metrics JSON: pooled and per-flight (``eval.metrics``)."""
     agent = [r for r in results if r.spec.mode != "demonstrate"]
     doc: dict[str, Any] = {
-        "flights": [{"key": r.spec.key, "row": r.spec.conditions.row, "season": r.spec.conditions.season,
-                     "time_of_day": r.spec.conditions.time_of_day, "weather": r.spec.conditions.weather,
-                     **r.metrics}
-                    for r in results],
+        "flights": [flight_entry(r) for r in results],
         "commands": command_histogram(np.concatenate([r.commands for r in results]),
                                       np.concatenate([r.pilot for r in results])),
     }
@@ -78,9 +82,7 @@ def eval_metrics(results: list[FlightResult]) -> dict[str, Any]:
     watched = [r for r in results if r.spec.mode == "shared"]
     alone = [r for r in results if r.spec.mode == "alone"]
     return {
-        "flights": [{"key": r.spec.key, "row": r.spec.conditions.row, "season": r.spec.conditions.season,
-                     "time_of_day": r.spec.conditions.time_of_day, "weather": r.spec.conditions.weather,
-                     **r.metrics} for r in results],
+        "flights": [flight_entry(r) for r in results],
         "watched": pooled_metrics([r.metrics for r in watched]),
         "alone": alone_metrics([r.metrics for r in alone]),
     }
@@ -99,7 +101,8 @@ def draw_maps(results: list[FlightResult], folder: Path) -> None:
             os.replace(tmp, path)
 
 
-def _write_json(path: Path, doc: Any) -> None:
+def write_json(path: Path, doc: Any) -> None:
+    """``doc`` as JSON at ``path``, written aside and renamed (a kill leaves no half file)."""
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(doc, indent=1))
     os.replace(tmp, path)
@@ -186,20 +189,20 @@ def _run_dagger(workdir: Path, profile: DaggerProfile, workers: int | None, prog
             draw_maps(results, here / "maps")
             agg = here / "aggregate.json"
             if not agg.exists():
-                _write_json(agg, {"episodes": aggregate(workdir, results), **counts})
+                write_json(agg, {"episodes": aggregate(workdir, results), **counts})
             if not (here / "fit.json").exists():
                 run = fit(profile, k, workdir)
-                _write_json(here / "fit.json", {"policy": stored_path(run, workdir)})
+                write_json(here / "fit.json", {"policy": stored_path(run, workdir)})
             doc = iteration_metrics(results, counts)
             doc["iteration"] = k
             doc["controller_flown"] = stored_path(policy, workdir) if policy else None
             doc["policy_fitted"] = stored_path(here / "policy", workdir)
-            _write_json(metrics_path, doc)
+            write_json(metrics_path, doc)
         policy = resolved_path(json.loads((here / "fit.json").read_text())["policy"], workdir)
         if profile.eval_flights and not (here / EVAL_DIR / "metrics.json").exists():
             results = evaluate_policy(profile, k, workdir, policy, workers, progress)
             draw_maps(results, here / EVAL_DIR / "maps")
-            _write_json(here / EVAL_DIR / "metrics.json",
+            write_json(here / EVAL_DIR / "metrics.json",
                         {"iteration": k, "policy": stored_path(policy, workdir), **eval_metrics(results)})
         rate = json.loads(metrics_path.read_text()).get("rollouts", {}).get("intervention_rate")
         if rate is not None:
@@ -213,10 +216,10 @@ def _run_dagger(workdir: Path, profile: DaggerProfile, workers: int | None, prog
             doc = iteration_metrics(results)
             doc["iteration"] = FINAL
             doc["controller_flown"] = stored_path(policy, workdir)
-            _write_json(here / "metrics.json", doc)
+            write_json(here / "metrics.json", doc)
     summary = summarize(workdir)
     draw_plots(workdir)
-    _write_json(workdir / SUMMARY_FILE, summary)
+    write_json(workdir / SUMMARY_FILE, summary)
     return summary
 
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +25,7 @@ import numpy as np
 
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.metrics import welch_ttest
-from orchardnav.imitation.loop import run_dagger
+from orchardnav.imitation.loop import run_dagger, write_json
 from orchardnav.imitation.profile import DaggerProfile
 from orchardnav.paths import make_folder
 
@@ -57,9 +56,7 @@ def run_seeds(
     for seed in seeds:
         run_dagger(seed_dir(workdir, seed), dataclasses.replace(profile, seed=seed), workers, progress)
     table = seed_table(workdir, seeds)
-    tmp = workdir / f".{SEEDS_FILE}.tmp"
-    tmp.write_text(json.dumps(table, indent=1))
-    os.replace(tmp, workdir / SEEDS_FILE)
+    write_json(workdir / SEEDS_FILE, table)
     from orchardnav.eval.plots import seed_plot
 
     seed_plot(table, workdir / "seeds.png")
