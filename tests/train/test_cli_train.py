@@ -73,6 +73,7 @@ def test_bench_train_json_small():
     assert res.exit_code == 0, res.output
     out = json.loads(res.output.strip().splitlines()[-1])
     assert out["vae_images_per_s"] > 0 and out["policy_latents_samples_per_s"] > 0
+    assert out["vae_images_per_s_fp32"] > 0 and out["vae_speedup"] > 0
     assert out["device"] == "cpu"
 
 

@@ -10,9 +10,11 @@ import torch
 from torch import nn
 from torch.utils.data import TensorDataset
 
+from orchardnav.config import from_dict
 from orchardnav.errors import OrchardNavError
 from orchardnav.models.checkpoint import RESUME_FILE, read_weights, save_weights
-from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask, resolve_device
+from orchardnav.train import trainer as trainer_mod
+from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask, amp_dtype, resolve_device
 
 torch.set_num_threads(1)
 
@@ -167,3 +169,59 @@ def test_resolve_device():
     if not torch.cuda.is_available():
         with pytest.raises(OrchardNavError, match="no CUDA"):
             resolve_device("cuda")
+
+
+def test_amp_modes_resolve_per_device_and_model(monkeypatch):
+    cpu = torch.device("cpu")
+    assert amp_dtype(cpu, "off") is None
+    assert amp_dtype(cpu, "bf16", convolutional=False) is torch.bfloat16
+    with pytest.raises(OrchardNavError, match="fp16.*CUDA"):
+        amp_dtype(cpu, "fp16")
+    monkeypatch.setattr(trainer_mod, "cpu_has_native_bf16", lambda: True)
+    assert amp_dtype(cpu, "auto", convolutional=True) is torch.bfloat16
+    assert amp_dtype(cpu, "auto", convolutional=False) is None  # an MLP stays float32
+    monkeypatch.setattr(trainer_mod, "cpu_has_native_bf16", lambda: False)
+    assert amp_dtype(cpu, "auto", convolutional=True) is None  # emulated bf16 is slower
+
+
+def test_amp_config_reads_old_booleans_and_refuses_unknown_modes():
+    assert TrainerConfig(amp=True).amp == "auto" and TrainerConfig(amp=False).amp == "off"
+    assert from_dict(TrainerConfig, {"amp": True}).amp == "auto"  # a profile.yaml of before
+    with pytest.raises(ValueError, match="bf32"):
+        TrainerConfig(amp="bf32")
+
+
+class ConvTask(LineTask):
+    """A small conv net regressing the mean of an image, to compare float32 with bfloat16."""
+
+    convolutional = True
+
+    def __init__(self) -> None:
+        torch.manual_seed(0)
+        self.model = nn.Sequential(nn.Conv2d(3, 8, 3, stride=2), nn.ReLU(), nn.Conv2d(8, 8, 3),
+                                   nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Linear(8, 1))
+        self.noise = 0.0
+
+    def losses(self, batch, train, rng):
+        x, y = batch
+        mse = torch.mean((self.model(x).float().squeeze(-1) - y) ** 2)
+        return {"loss": mse, "mse": mse}
+
+
+def test_bf16_fit_tracks_float32_and_uses_channels_last(tmp_path):
+    g = torch.Generator().manual_seed(0)
+    brightness = torch.rand(64, generator=g)  # (N,) the target
+    x = torch.rand(64, 3, 16, 16, generator=g) * brightness.view(-1, 1, 1, 1)
+    data = TensorDataset(x, 4 * brightness - 2)
+    curves = {}
+    for mode in ("off", "bf16"):
+        task = ConvTask()
+        trainer = Trainer(task, _cfg(epochs=8, lr=0.01, amp=mode), data, data, tmp_path / mode)
+        assert task.model[0].weight.is_contiguous(memory_format=torch.channels_last)
+        trainer.fit()
+        curves[mode] = [json.loads(line)["val_loss"]
+                        for line in (tmp_path / mode / "metrics.jsonl").read_text().splitlines()]
+    fp32, bf16 = torch.tensor(curves["off"]), torch.tensor(curves["bf16"])
+    assert fp32[-1] < 0.5 * fp32[0]  # it learns at all
+    # bfloat16 keeps 8 bits of mantissa: the curves agree to a few per cent of the start
+    assert torch.max(torch.abs(fp32 - bf16)) < 0.05 * fp32[0], curves

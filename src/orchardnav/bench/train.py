@@ -7,6 +7,7 @@ Adam update) after warm-up steps, so it excludes data loading and reports the co
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any
 
 import torch
@@ -17,7 +18,7 @@ from orchardnav.models.policy import LatentPolicy, PolicyConfig
 from orchardnav.models.vae import VAE, VAEConfig
 from orchardnav.models.vae_controller import VAEController
 from orchardnav.train.policy import PolicyTask, PolicyTrainConfig
-from orchardnav.train.trainer import Trainer, TrainerConfig
+from orchardnav.train.trainer import Trainer, TrainerConfig, cpu_has_native_bf16
 from orchardnav.train.vae import VAETask, VAETrainConfig
 
 
@@ -53,6 +54,9 @@ def bench_train(
 ) -> dict[str, Any]:
     """VAE training images/s and policy training samples/s (latent fast path and full path).
 
+    The VAE is timed twice: in float32 with the default memory order, and on the path training
+    takes (``amp: auto``, channels_last); ``vae_speedup`` is their ratio.
+
     Args:
         device: auto, cpu or cuda.
         image_size: VAE input side, px (paper: 128).
@@ -75,24 +79,31 @@ def bench_train(
         torch.set_num_threads(threads)
     tcfg = TrainerConfig(device=device, progress=False, batch_size=vae_batch)
     vcfg = VAETrainConfig(model=VAEConfig(image_size=image_size), trainer=tcfg)
-    torch.manual_seed(0)
-    vae = VAE(vcfg.model)
+    images = torch.randint(0, 256, (vae_batch, 3, image_size, image_size), dtype=torch.uint8)
     dummy = TensorDataset(torch.zeros(1))
     with tempfile.TemporaryDirectory() as tmp:
-        vt = Trainer(VAETask(vae, vcfg, None), tcfg, dummy, None, tmp)
-        images = torch.randint(0, 256, (vae_batch, 3, image_size, image_size), dtype=torch.uint8)
-        vae_s = _time_steps(vt, lambda: images, vae_steps, warmup)
+        rates = {}
+        # float32 in the default memory order, then the path training takes (amp, channels_last)
+        for name, cfg in (("fp32", replace(tcfg, amp="off", channels_last=False)), ("chosen", tcfg)):
+            torch.manual_seed(0)
+            vae = VAE(vcfg.model)
+            vt = Trainer(VAETask(vae, vcfg, None), cfg, dummy, None, tmp)
+            rates[name] = vae_batch * vae_steps / _time_steps(vt, lambda: images, vae_steps, warmup)
 
         out: dict[str, Any] = {
             "device": str(vt.device),
             "device_name": torch.cuda.get_device_name(vt.device) if vt.device.type == "cuda"
             else "cpu",
             "amp": str(vt.amp_dtype).replace("torch.", "") if vt.amp_dtype else "off",
+            "channels_last": vt.channels_last,
+            "cpu_native_bf16": cpu_has_native_bf16(),
             "torch": str(torch.__version__),
             "threads": torch.get_num_threads(),
             "image_size": image_size,
             "vae_batch": vae_batch,
-            "vae_images_per_s": round(vae_batch * vae_steps / vae_s, 1),
+            "vae_images_per_s": round(rates["chosen"], 1),
+            "vae_images_per_s_fp32": round(rates["fp32"], 1),
+            "vae_speedup": round(rates["chosen"] / rates["fp32"], 2),
         }
         ptc = TrainerConfig(device=device, progress=False, batch_size=policy_batch)
         latent = vae.cfg.latent_dim

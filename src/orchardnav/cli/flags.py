@@ -1,10 +1,11 @@
 """Command-line options generated from config dataclasses: a flag and a config key never disagree.
 
-Every scalar field (bool, int, float, str, or one of them or None) of a frozen dataclass, and of
-its nested dataclass fields, becomes a ``--flag`` whose help is the field's one-line docstring.
-Nested sections are prefixed (``augment.flip_p`` → ``--augment-flip-p``) unless listed in
-``unprefixed`` (``trainer.batch_size`` → ``--batch-size``). Tuples and the like are set with a
-YAML ``--config`` file, which flags then override. `add_flags` gives a typer command one option
+Every scalar field (bool, int, float, str, a union of them, or one of them or None; a union's
+flag takes its first type) of a frozen dataclass, and of its nested dataclass fields, becomes a
+``--flag`` whose help is the field's one-line docstring. Nested sections are prefixed
+(``augment.flip_p`` → ``--augment-flip-p``) unless listed in ``unprefixed``
+(``trainer.batch_size`` → ``--batch-size``). Tuples and the like are set with a YAML
+``--config`` file, which flags then override. `add_flags` gives a typer command one option
 per flag; `build_config` turns the given values back into a config.
 """
 
@@ -89,8 +90,8 @@ def flags_of(cls: type, style: FlagStyle = FlagStyle(), prefix: tuple[str, ...] 
             out += flags_of(tp, style, path)  # type: ignore[arg-type]
             continue
         args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if tp not in SCALARS and not (len(args) == 1 and args[0] in SCALARS):
-            continue  # tuples and the like: --config
+        if tp not in SCALARS and not (args and all(a in SCALARS for a in args)):
+            continue  # tuples and the like: --config; a union of scalars is its first
         base = tp if tp in SCALARS else args[0]
         shown = [p for p in path[:-1] if p not in style.unprefixed] + [dict(style.rename).get(f.name, f.name)]
         out.append(Flag("_".join(shown), path, base, docs.get(f.name, "")))

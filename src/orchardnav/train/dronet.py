@@ -102,6 +102,8 @@ class ImageBatch(NamedTuple):
 class DroNetTask(TrainTask):
     """DroNet's hooks: uint8 frames → augmented → `DroNet.prepare` → MSE to the command."""
 
+    convolutional = True
+
     def __init__(self, model: DroNet, cfg: DroNetTrainConfig, name: str) -> None:
         self.model = model
         self.cfg = cfg

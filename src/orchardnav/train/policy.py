@@ -176,6 +176,7 @@ class PolicyTask(TrainTask):
     def __init__(self, model: VAEController, cfg: PolicyTrainConfig) -> None:
         self.model = model
         self.cfg = cfg
+        self.convolutional = not cfg.precompute_latents  # else an MLP on stored latents
         for p in model.encoder.parameters():
             p.requires_grad_(False)
 
@@ -303,7 +304,8 @@ def train_policy(
     train_set: Dataset = train_demos
     val_set: Dataset | None = val_demos
     if cfg.precompute_latents:
-        amp = amp_dtype(device, tcfg.amp)
+        # on a CPU the latents stay float32 unless asked: the flying controller encodes in it
+        amp = amp_dtype(device, tcfg.amp, convolutional=device.type == "cuda")
         workers = max(tcfg.num_workers, 0)
         train_set = encode_demonstrations(ctrl.encoder, train_demos, device, mirror,
                                           num_workers=workers, amp=amp, progress=tcfg.progress)

@@ -49,6 +49,7 @@ from orchardnav.progress import progress_bar
 log = logging.getLogger(__name__)
 
 DEVICES = ("auto", "cpu", "cuda")
+AMP_MODES = ("auto", "off", "bf16", "fp16")
 
 
 @dataclass(frozen=True)
@@ -75,8 +76,14 @@ class TrainerConfig:
     """Seeds the initial weights, the batch order, augmentation and latent sampling."""
     device: str = "auto"
     """auto (CUDA when there is one), cpu or cuda."""
-    amp: bool = True
-    """Mixed precision on CUDA (bfloat16 where supported, else float16 with loss scaling)."""
+    amp: str | bool = "auto"
+    """Mixed precision: ``auto`` (on CUDA bfloat16 where supported, else float16 with loss
+    scaling; on a CPU with native bfloat16, AMX or AVX512-BF16, bfloat16 for the models with
+    convolutions; else full precision), ``off``, ``bf16`` or ``fp16`` (CUDA only). ``true`` and
+    ``false`` (older configs) mean ``auto`` and ``off``."""
+    channels_last: bool = True
+    """Keep convolution weights and images in channels-last memory order (faster convolutions
+    on CPU and CUDA; no effect on models without convolutions)."""
     num_workers: int = -1
     """Data-loading worker processes; -1 = 0 on CPU, up to 8 on CUDA."""
     max_steps_per_epoch: int = 0
@@ -106,6 +113,10 @@ class TrainerConfig:
             raise ValueError(f"num_workers must be >= -1, got {self.num_workers}")
         if self.device not in DEVICES:
             raise ValueError(f"device must be one of {DEVICES}, got {self.device!r}")
+        if isinstance(self.amp, bool):
+            object.__setattr__(self, "amp", "auto" if self.amp else "off")
+        if self.amp not in AMP_MODES:
+            raise ValueError(f"amp must be one of {AMP_MODES}, got {self.amp!r}")
 
 
 def resolve_device(device: str) -> torch.device:
@@ -119,11 +130,39 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
-def amp_dtype(device: torch.device, enabled: bool) -> torch.dtype | None:
-    """The autocast dtype for ``device``, or None for full precision (always on CPU)."""
-    if not enabled or device.type != "cuda":
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU computes bfloat16 natively (AMX-BF16 or AVX512-BF16, from
+    ``/proc/cpuinfo``); elsewhere torch emulates it, slower than float32."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def amp_dtype(device: torch.device, mode: str | bool, convolutional: bool = True) -> torch.dtype | None:
+    """The autocast dtype for ``device`` under ``mode`` (`AMP_MODES`), or None for full precision.
+
+    ``auto`` uses bfloat16 on a CPU only for ``convolutional`` models on a CPU with native
+    bfloat16 (there it is about 1.5× faster; a small MLP gains nothing and loses precision).
+    """
+    if isinstance(mode, bool):
+        mode = "auto" if mode else "off"
+    if mode not in AMP_MODES:
+        raise OrchardNavError(f"amp must be one of {AMP_MODES}, got {mode!r}")
+    if mode == "off":
         return None
-    return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    if device.type == "cuda":
+        if mode == "fp16":
+            return torch.float16
+        if mode == "bf16" and not torch.cuda.is_bf16_supported():
+            raise OrchardNavError("amp 'bf16' asked for, but this CUDA device has no bfloat16")
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    if mode == "fp16":
+        raise OrchardNavError("amp 'fp16' needs a CUDA device; on a CPU use 'bf16' or 'off'")
+    if mode == "bf16" or (convolutional and cpu_has_native_bf16()):
+        return torch.bfloat16
+    return None
 
 
 class TrainTask:
@@ -132,10 +171,13 @@ class TrainTask:
     Attributes:
         model: the module whose state is checkpointed and resumed (it may hold frozen parts).
         model_name: registry name written with the weights.
+        convolutional: whether a step is mostly convolutions (``amp: auto`` then uses bfloat16
+            on a CPU with native bfloat16, and ``channels_last`` applies).
     """
 
     model: nn.Module
     model_name: str = ""
+    convolutional: bool = False
 
     def trainable_parameters(self) -> Iterable[nn.Parameter]:
         """Parameters the optimiser updates (default: all that require grad)."""
@@ -217,8 +259,11 @@ class Trainer:
         self.out_dir = Path(out_dir)
         self.collate_fn = collate_fn
         self.device = resolve_device(cfg.device)
-        self.amp_dtype = amp_dtype(self.device, cfg.amp)
+        self.amp_dtype = amp_dtype(self.device, cfg.amp, task.convolutional)
+        self.channels_last = cfg.channels_last and task.convolutional
         task.model.to(self.device)
+        if self.channels_last:
+            task.model.to(memory_format=torch.channels_last)
         params = list(task.trainable_parameters())
         if not params:
             raise ValueError("the task has no trainable parameters")
@@ -241,7 +286,7 @@ class Trainer:
     # --- the step, as hooks ------------------------------------------------------------
 
     def autocast(self) -> contextlib.AbstractContextManager:
-        """Mixed precision on CUDA when enabled; a no-op otherwise."""
+        """Mixed precision when `amp_dtype` chose it; a no-op otherwise."""
         if self.amp_dtype is None:
             return contextlib.nullcontext()
         return torch.autocast(device_type=self.device.type, dtype=self.amp_dtype)

@@ -55,6 +55,7 @@ class VAETask(TrainTask):
     """The VAE's hooks: uint8 frames → augmented [-1, 1] → recon + β·KL."""
 
     model_name = "vae"
+    convolutional = True
 
     def __init__(self, model: VAE, cfg: VAETrainConfig, grid: torch.Tensor | None) -> None:
         self.model = model
