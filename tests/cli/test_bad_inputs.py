@@ -194,6 +194,7 @@ CASES = [
     # dagger (its refusals live in imitation/loop.py)
     case(f"{DAGGER} --workdir w --workers 0", ("workers",), timeout_s=60),
     case(f"{DAGGER} --workdir f.txt", ("f.txt",), text("f.txt", "hi"), timeout_s=60),
+    case(f"{DAGGER} --workdir w --camera 50", ("camera side 50", "multiple of 32")),
 ]
 
 

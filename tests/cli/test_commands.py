@@ -149,3 +149,14 @@ def test_dagger_paper_policy_flag_fits_one_mlp(tmp_path) -> None:
            "--iterations", "0", "--workers", "1", "--no-progress")
     saved = load_yaml(DaggerProfile, tmp_path / "w" / "profile.yaml")
     assert saved.policy.model.ensemble == 1 and saved.policy.trainer.patience == 5
+
+
+def test_dagger_camera_flag_sets_camera_vae_and_beta(tmp_path) -> None:
+    from orchardnav.config import load_yaml
+    from orchardnav.imitation import DaggerProfile, tiny_profile
+
+    invoke("dagger", "--workdir", str(tmp_path / "w"), "--profile", "tiny", "--camera", "64",
+           "--iterations", "0", "--workers", "1", "--no-progress")
+    saved = load_yaml(DaggerProfile, tmp_path / "w" / "profile.yaml")
+    assert (saved.sim.image_width, saved.sim.image_height, saved.vae.model.image_size) == (64, 64, 64)
+    assert saved.vae.beta == tiny_profile().vae.beta * 4  # per pixel as heavy as at 32 px

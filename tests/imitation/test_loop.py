@@ -178,3 +178,15 @@ def test_the_papers_policy_fitting_is_one_call_away():
     assert (paper.policy.trainer.val_fraction, paper.policy.trainer.patience) == (0.1, 5)
     # Nothing else changes: the flights, the VAE, the evaluation.
     assert dataclasses.replace(paper, policy=quick.policy) == quick
+
+
+def test_with_camera_keeps_the_kl_weight_per_pixel():
+    from orchardnav.imitation.profile import QUICK_SIDE, with_camera
+
+    quick = quick_profile()
+    assert quick.sim.image_width == quick.vae.model.image_size == QUICK_SIDE == 96
+    assert quick.vae.beta == pytest.approx(3.0 * (96 / 128) ** 2)
+    small = with_camera(quick, 64)
+    assert (small.sim.image_width, small.sim.image_height, small.vae.model.image_size) == (64, 64, 64)
+    assert small.vae.beta == pytest.approx(0.75)  # the quick profile of before
+    assert dataclasses.replace(small, sim=quick.sim, vae=quick.vae) == quick  # nothing else

@@ -63,10 +63,13 @@ def run(workdir: Path, profile: DaggerProfile, workers: int | None, progress: bo
 
 
 def chosen_profile(kw: dict[str, Any], values: dict[str, Any], style: FlagStyle) -> DaggerProfile:
-    """The named profile, the paper's policy fitting if asked, then the flags given."""
-    from orchardnav.imitation.profile import get_profile, paper_policy
+    """The named profile, its camera side and the paper's policy fitting if asked, then the
+    flags given."""
+    from orchardnav.imitation.profile import get_profile, paper_policy, with_camera
 
     base = get_profile(kw["profile"])
+    if kw["camera"] is not None:
+        base = with_camera(base, kw["camera"])
     if kw["paper_policy"]:
         base = paper_policy(base)
     return build_config(DaggerProfile, None, values, base, style)
@@ -78,6 +81,9 @@ def _dagger(kw: dict[str, Any], values: dict[str, Any]) -> None:
 
 _WORKERS = param("workers", int | None, typer.Option(
     None, help="Roll-out processes (default: the number of cores)."))
+CAMERA = param("camera", int | None, typer.Option(
+    None, "--camera", help="Camera and VAE input side, px, a multiple of 32 (β scaled by the pixel "
+                           "count); default: the profile's (quick: 96; 64 before docs/learning.md)."))
 PAPER_POLICY = param("paper_policy", bool, typer.Option(
     False, "--paper-policy", help="Fit the policy as the paper: one MLP, early stopping on held-out "
                                   "episodes (the quick profile fits five on every episode; "
@@ -92,6 +98,7 @@ dagger = command_with_flags(
             "quick", help=f"One of {', '.join(PROFILES)}: quick (2-core CPU, about 12 min), paper (the "
                           "paper's scale, for a GPU machine), tiny (seconds, for checks).")),
         _WORKERS,
+        CAMERA,
         PAPER_POLICY,
         param("progress", bool, typer.Option(True, help="Progress bars (on a terminal).")),
     ],

@@ -124,31 +124,36 @@ def paper_profile() -> DaggerProfile:
 
 QUICK_ENSEMBLE = 5
 """MLPs in the quick profile's policy (the paper: one; ``docs/learning.md`` says why five)."""
+QUICK_SIDE = 96
+"""The quick profile's camera and VAE input side, px (the paper: 128; ``docs/learning.md``
+measures 64 against 96)."""
 
 
 def quick_profile() -> DaggerProfile:
-    """Scaled down for a 2-core CPU: 20 m rows, one pilot flight per row, a 64×64 camera and a
-    small VAE (latent 128, 30 epochs). The policy reads the latent mean: the posterior of a
-    briefly trained VAE is close to the prior, so a sampled z is mostly noise. β is the paper's
-    3 scaled by the pixel count (64² / 128²): the reconstruction term is summed over pixels, so
-    on smaller frames the paper's β weighs the KL term more and the latent collapses
-    (``docs/dagger.md`` has the measurements).
+    """Scaled down for a 2-core CPU: 20 m rows, one pilot flight per row, a `QUICK_SIDE` px
+    camera and a small VAE (latent 128, 30 epochs). The policy reads the latent mean: the
+    posterior of a briefly trained VAE is close to the prior, so a sampled z is mostly noise.
+    β is the paper's 3 scaled by the pixel count (96² / 128²): the reconstruction term is summed
+    over pixels, so on smaller frames the paper's β weighs the KL term more and the latent
+    collapses (``docs/dagger.md`` has the measurements).
 
-    Two departures make its loop learn (``docs/learning.md``): the policy is fitted on every
+    Three departures make its loop learn (``docs/learning.md``): the policy is fitted on every
     demonstration for its 30 epochs (no episode held out, no early stopping on a few hundred
-    held-out ticks), and it is the mean of `QUICK_ENSEMBLE` MLPs. ``--paper-policy`` (see
-    `paper_policy`) puts the paper's back. Every fitted policy flies 12 evaluation flights."""
+    held-out ticks), it is the mean of `QUICK_ENSEMBLE` MLPs, and the camera is 96 px rather
+    than 64 (the bare trees of winter are a pixel wide at 64). ``--paper-policy`` (see
+    `paper_policy`) puts the paper's policy fitting back. Every fitted policy flies 12
+    evaluation flights."""
     trainer = TrainerConfig(epochs=30, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
     return DaggerProfile(
         name="quick",
         conditions=FlightConditions(row_length=20.0),
         demo_flights_per_row=1,
         vae_flights_per_row=0,
-        sim=SimConfig(image_width=64, image_height=64),
+        sim=SimConfig(image_width=QUICK_SIDE, image_height=QUICK_SIDE),
         pilot=PilotConfig(),
         vae=VAETrainConfig(
-            model=VAEConfig(image_size=64, latent_dim=128, channels=(16, 32, 64, 128, 128)),
-            beta=3.0 * (64 / 128) ** 2,
+            model=VAEConfig(image_size=QUICK_SIDE, latent_dim=128, channels=(16, 32, 64, 128, 128)),
+            beta=3.0 * (QUICK_SIDE / 128) ** 2,
             trainer=trainer,
             recon_grid=8,
         ),
@@ -190,6 +195,21 @@ def paper_policy(profile: DaggerProfile) -> DaggerProfile:
         profile.policy, model=dataclasses.replace(profile.policy.model, ensemble=1),
         trainer=dataclasses.replace(profile.policy.trainer, val_fraction=0.1, patience=5))
     return dataclasses.replace(profile, policy=policy)
+
+
+def with_camera(profile: DaggerProfile, side: int) -> DaggerProfile:
+    """``profile`` with a square ``side`` px camera and VAE input (a multiple of 32), its β
+    scaled by the pixel count so that the KL term weighs as much per pixel as before
+    (``with_camera(quick_profile(), 64)`` is the quick profile before ``docs/learning.md``)."""
+    old = profile.vae.model.image_size
+    try:
+        vae = dataclasses.replace(
+            profile.vae, model=dataclasses.replace(profile.vae.model, image_size=side),
+            beta=profile.vae.beta * (side / old) ** 2)
+        sim = dataclasses.replace(profile.sim, image_width=side, image_height=side)
+        return dataclasses.replace(profile, sim=sim, vae=vae)
+    except ValueError as exc:
+        raise OrchardNavError(f"camera side {side}: {exc}") from exc
 
 
 PROFILES = {"paper": paper_profile, "quick": quick_profile, "tiny": tiny_profile}
