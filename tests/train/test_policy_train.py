@@ -65,10 +65,8 @@ def test_seeded_and_fits_the_training_commands(vae_run, tiny_dataset, tmp_path, 
     # μ of a barely trained 8-d VAE is faint next to σ ≈ 1, so fit on μ here
     cfg = tiny_policy_cfg(epochs=30, val_fraction=0.0, precompute_latents=precompute, lr=1e-2,
                           sample_latent=False)
-    with pytest.warns(UserWarning, match="no validation set"):
-        a = train_policy(vae_run, tiny_dataset, tmp_path / "a", cfg)
-    with pytest.warns(UserWarning):
-        b = train_policy(vae_run, tiny_dataset, tmp_path / "b", cfg)
+    a = train_policy(vae_run, tiny_dataset, tmp_path / "a", cfg)
+    b = train_policy(vae_run, tiny_dataset, tmp_path / "b", cfg)
     wa, wb = _weights(a), _weights(b)
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
     import json

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import pytest
 import torch
@@ -132,6 +133,12 @@ def test_same_seed_same_weights(tmp_path):
     with pytest.warns(UserWarning):
         b.fit()
     assert torch.equal(a.task.model.weight, b.task.model.weight)
+    # no validation asked for (val_fraction 0): nothing to warn about
+    c = Trainer(LineTask(noise=0.1), _cfg(epochs=2, val_fraction=0.0), _data(32, 0), None, tmp_path / "c")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        c.fit()
+    assert torch.equal(a.task.model.weight, c.task.model.weight)
 
 
 def test_resume_refuses_missing_corrupt_or_foreign_state(tmp_path):

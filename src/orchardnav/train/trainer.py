@@ -415,7 +415,7 @@ class Trainer:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         if resume:
             self.load_resume()
-        if self.val_set is None and not self.finished:
+        if self.val_set is None and self.cfg.val_fraction > 0 and not self.finished:
             warnings.warn(
                 "no validation set: early stopping and the best checkpoint follow the "
                 "training loss",
