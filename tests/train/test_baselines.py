@@ -241,7 +241,7 @@ conditions each was demonstrated in)."""
 @pytest.fixture(scope="module")
 def closed_loop_runs(tmp_path_factory):
     """The quick profile's pilot demonstrations (6 rows × 20 m), and both baselines fitted on
-    them: ross2013 as configured by default, dronet at the quick profile's 64 px camera with
+    them: ross2013 as configured by default, dronet at the quick profile's 96 px camera with
     its trainer (a 128 px ResNet-8 trains too slowly on a 2-core CPU for a test)."""
 
     from orchardnav.data.reader import FlightDataset
@@ -256,7 +256,9 @@ def closed_loop_runs(tmp_path_factory):
     dronet_cfg = DroNetTrainConfig(
         model=DroNetConfig(image_size=side),
         frame_size=side,
-        trainer=dataclasses.replace(profile.policy.trainer, epochs=8, lr=1e-3, batch_size=32),
+        # lr 1e-3 trained it at 64 px; at 96 px it saturates the steering's tanh in the first
+        # epoch (the training loss stays at 1.19), 3e-4 does not
+        trainer=dataclasses.replace(profile.policy.trainer, epochs=8, lr=3e-4, batch_size=32),
     )
     dronet = train_baseline("dronet", ds, workdir / "dronet", dronet_cfg)
     return profile, {"ross2013": ross, "dronet": dronet}
