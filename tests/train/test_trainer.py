@@ -199,7 +199,7 @@ def test_amp_config_reads_old_booleans_and_refuses_unknown_modes():
 
 
 class ConvTask(LineTask):
-    """A small conv net regressing the mean of an image, to compare float32 with bfloat16."""
+    """A small conv net regressing an image's brightness, to compare float32 with bfloat16."""
 
     convolutional = True
 

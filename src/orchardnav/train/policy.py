@@ -305,7 +305,7 @@ def train_policy(
     val_set: Dataset | None = val_demos
     if cfg.precompute_latents:
         # on a CPU the latents stay float32 unless asked: the flying controller encodes in it
-        amp = amp_dtype(device, tcfg.amp, convolutional=device.type == "cuda")
+        amp = amp_dtype(device, tcfg.amp, convolutional=False)
         workers = max(tcfg.num_workers, 0)
         train_set = encode_demonstrations(ctrl.encoder, train_demos, device, mirror,
                                           num_workers=workers, amp=amp, progress=tcfg.progress)

@@ -23,6 +23,7 @@ batches already done, so a killed and resumed run retraces the uninterrupted one
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import logging
 import math
@@ -130,6 +131,7 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
+@functools.cache
 def cpu_has_native_bf16() -> bool:
     """Whether this CPU computes bfloat16 natively (AMX-BF16 or AVX512-BF16, from
     ``/proc/cpuinfo``); elsewhere torch emulates it, slower than float32."""
@@ -140,14 +142,13 @@ def cpu_has_native_bf16() -> bool:
     return "amx_bf16" in flags or "avx512_bf16" in flags
 
 
-def amp_dtype(device: torch.device, mode: str | bool, convolutional: bool = True) -> torch.dtype | None:
+def amp_dtype(device: torch.device, mode: str, convolutional: bool = True) -> torch.dtype | None:
     """The autocast dtype for ``device`` under ``mode`` (`AMP_MODES`), or None for full precision.
 
     ``auto`` uses bfloat16 on a CPU only for ``convolutional`` models on a CPU with native
-    bfloat16 (there it is about 1.5× faster; a small MLP gains nothing and loses precision).
+    bfloat16 (there the paper's VAE trains 1.9× faster, ``bench train``; a small MLP gains
+    nothing and loses precision).
     """
-    if isinstance(mode, bool):
-        mode = "auto" if mode else "off"
     if mode not in AMP_MODES:
         raise OrchardNavError(f"amp must be one of {AMP_MODES}, got {mode!r}")
     if mode == "off":
