@@ -6,7 +6,18 @@ import pytest
 
 from orchardnav.controller import ConstantController
 from orchardnav.pilot.expert import ExpertConfig, expert_yaw_rate
-from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot, is_safe, is_unsafe
+from orchardnav.pilot.intervention import (
+    RULE_COLLISION,
+    RULE_HEADING,
+    RULE_OBSTACLE,
+    RULE_SIDE,
+    RULES,
+    InterventionConfig,
+    WatchingPilot,
+    is_safe,
+    is_unsafe,
+    unsafe_reasons,
+)
 from orchardnav.pilot.shared_control import (
     DemoNoiseConfig,
     PilotConfig,
@@ -65,6 +76,24 @@ def test_danger_rules():
     assert is_unsafe(_row(obstacle_ahead=0.5), 0.6, cfg)
     assert is_unsafe(_row(left_margin=0.1), 0.6, cfg)
     assert is_unsafe(_row(heading_error=math.radians(50)), 0.6, cfg)
+
+
+def test_unsafe_reasons_name_each_rule_that_holds():
+    cfg = InterventionConfig()
+    assert RULES == (RULE_OBSTACLE, RULE_SIDE, RULE_HEADING) and RULE_COLLISION not in RULES
+    assert unsafe_reasons(_row(), 0.6, cfg) == ()
+    assert unsafe_reasons(_row(obstacle_ahead=0.5), 0.6, cfg) == (RULE_OBSTACLE,)
+    assert unsafe_reasons(_row(obstacle_ahead=0.5), 0.1, cfg) == ()  # 5 s away at 0.1 m/s
+    assert unsafe_reasons(_row(right_margin=0.1), 0.6, cfg) == (RULE_SIDE,)
+    assert unsafe_reasons(_row(heading_error=-math.radians(50)), 0.6, cfg) == (RULE_HEADING,)
+    all_three = _row(obstacle_ahead=0.5, left_margin=0.1, heading_error=math.radians(50))
+    assert unsafe_reasons(all_three, 0.6, cfg) == RULES
+    # On the thresholds the rules do not hold yet (strict comparisons, as before).
+    edge = _row(obstacle_ahead=cfg.ttc_takeover, left_margin=cfg.side_takeover,
+                heading_error=cfg.heading_takeover)
+    assert unsafe_reasons(edge, 1.0, cfg) == () and not is_unsafe(edge, 1.0, cfg)
+    for row in (_row(), _row(obstacle_ahead=0.5), _row(left_margin=0.1), all_three):
+        assert is_unsafe(row, 0.6, cfg) == bool(unsafe_reasons(row, 0.6, cfg))
 
 
 def test_takeover_after_reaction_delay_and_handback():
@@ -130,6 +159,16 @@ def test_shared_control_pilot_rescues_a_straight_flyer():
     assert log.interventions >= 1 and 0 < log.pilot_ticks < log.ticks
     assert len(ticks) == log.ticks
     assert {t.controlled_by for t in ticks} == {"agent", "pilot"}
+    # Each take-over: its first pilot tick, where, why, and the frame the agent saw then.
+    assert len(log.takeovers) == log.interventions
+    assert [t.x_m for t in log.takeovers] == log.failure_distances
+    starts = np.flatnonzero(log.pilot[1:] & ~log.pilot[:-1]) + 1
+    assert [t.tick for t in log.takeovers] == starts.tolist()
+    for t in log.takeovers:
+        assert t.rules and set(t.rules) <= set(RULES)
+        assert t.frame.shape == (32, 32, 3) and t.frame.dtype == np.uint8
+        assert np.array_equal(t.frame, ticks[t.tick].image)
+        assert t.frame is not ticks[t.tick].image
 
 
 def _demonstration(std: float, seed: int) -> tuple[np.ndarray, np.ndarray, object]:
@@ -179,3 +218,18 @@ def test_a_flight_that_turns_back_counts_its_furthest_point():
     x = log.xy_world[:, 0]
     assert x[-1] < x.max() - 0.3  # it came back
     assert log.distance >= x.max() - x[0] - 1e-9 and log.distance >= 0
+    assert log.takeovers == []  # a timeout alone is no take-over
+
+
+def test_a_collision_while_the_agent_flies_is_recorded_as_a_takeover():
+    env = OrchardRowEnv(sim_config=SimConfig(image_width=16, image_height=16), row_length=10.0)
+    ticks = []
+    try:
+        log = fly(env, ConstantController(0.4), None, seed=0, options={"row": 2}, on_tick=ticks.append)
+    finally:
+        env.close()
+    assert log.outcome == "collision", log.summary()
+    (t,) = log.takeovers
+    assert t.rules == (RULE_COLLISION,) and t.tick == log.ticks - 1
+    assert t.x_m == log.failure_distances[-1]
+    assert np.array_equal(t.frame, ticks[-1].image) and t.frame.shape == (16, 16, 3)

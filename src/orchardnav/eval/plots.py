@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -11,14 +11,18 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.offsetbox import AnnotationBbox, OffsetImage  # noqa: E402
 
+from orchardnav.eval.failures import flight_orchard  # noqa: E402
 from orchardnav.eval.rollout import FlightResult  # noqa: E402
-from orchardnav.world.generate import make_orchard
-from orchardnav.world.topdown import Track, save_map
+from orchardnav.pilot.intervention import RULES  # noqa: E402
+from orchardnav.world.generate import make_orchard  # noqa: E402
+from orchardnav.world.spec import SEASONS, TIMES_OF_DAY  # noqa: E402
+from orchardnav.world.topdown import AGENT_COLOR, PILOT_COLOR, Track, draw_map, save_map  # noqa: E402
 
 
 def flight_map(result: FlightResult, path: str | Path) -> Path:
-    """Top-down map of one flight: the orchard it flew, the pilot's segments red, the agent's cyan."""
+    """Top-down map of one flight: the orchard it flew, the pilot's segments red, the agent's blue."""
 
     s = result.spec
     spec = make_orchard(s.conditions.orchard_options())
@@ -67,7 +71,7 @@ def command_histograms(metrics_paths: Sequence[str | Path], path: str | Path) ->
         bins = np.asarray(h["bins"])
         centres, width = 0.5 * (bins[1:] + bins[:-1]), np.diff(bins)
         total = max(1, sum(h["agent"]) + sum(h["pilot"]))
-        ax.bar(centres, np.asarray(h["agent"]) / total, width, color="tab:cyan", label="agent")
+        ax.bar(centres, np.asarray(h["agent"]) / total, width, color=AGENT_COLOR, label="agent")
         ax.bar(centres, np.asarray(h["pilot"]) / total, width, bottom=np.asarray(h["agent"]) / total,
                color="tab:red", label="pilot")
         ax.set_title(f"iteration {d['iteration']}")
@@ -103,6 +107,139 @@ def seed_plot(table: dict, path: str | Path) -> Path:
         ax.set_title(title, fontsize=9)
         ax.set_ylim(bottom=0)
     axes[0][0].legend(fontsize=7)
+    path = Path(path)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+INSET_HEIGHT_PT = 38.0
+"""Height of a take-over's camera inset on the trajectory figure, points."""
+
+
+def _frame_insets(ax: plt.Axes, result: FlightResult) -> None:
+    """Mark each take-over on ``ax`` and put its camera frame next to it, a thin line between.
+
+    Insets alternate above and below the lane and step sideways, so close take-overs stay apart;
+    in the row's last fifth they lean left, off the legend.
+    """
+    frames = result.takeover_frames
+    x_hi = float(ax.get_xlim()[1])
+    for j, t in enumerate(result.takeovers):
+        x, y = (float(v) for v in result.xy_world[int(t["tick"])])
+        ax.plot(x, y, marker="o", ms=5, mfc="none", mec=PILOT_COLOR, mew=1.2, zorder=6)
+        if j >= len(frames):
+            continue
+        frame = frames[j]  # (H, W, 3) uint8
+        side = 1.0 if j % 2 == 0 else -1.0
+        dx = 12.0 * (j % 3 - 1) - (45.0 if x > 0.8 * x_hi else 0.0)
+        box = OffsetImage(frame, zoom=INSET_HEIGHT_PT / max(1, frame.shape[0]))
+        ab = AnnotationBbox(
+            box, (x, y), xybox=(dx, side * 40.0), xycoords="data", boxcoords="offset points",
+            pad=0.15, bboxprops={"lw": 0.6, "ec": PILOT_COLOR},
+            arrowprops={"arrowstyle": "-", "lw": 0.6, "color": PILOT_COLOR}, annotation_clip=False, zorder=7,
+        )
+        ax.add_artist(ab)
+
+
+def trajectory_figure(
+    results: Sequence[FlightResult], path: str | Path, title: str = "", max_flights: int = 4
+) -> Path:
+    """Top-down maps of flights, one panel per flight stacked, with the camera frame at each take-over.
+
+    Each panel is the orchard's lane the flight flew (``world.topdown.draw_map``), the agent's
+    segments blue and the pilot's red, a circle at each take-over and, for the first
+    ``len(result.takeover_frames)`` of them, the camera frame the agent saw there.
+
+    Args:
+        results: flights (saved results); the first ``max_flights`` are drawn.
+        path: PNG to write.
+        title: figure title; none when empty.
+        max_flights: most panels drawn, ≥ 1.
+
+    Raises:
+        ValueError: no flights, or ``max_flights`` < 1.
+    """
+    if max_flights < 1 or not results:
+        raise ValueError(f"need ≥ 1 flight and max_flights ≥ 1, got {len(results)} and {max_flights}")
+    shown = list(results)[:max_flights]
+    fig, axes = plt.subplots(len(shown), 1, figsize=(14.0, 2.9 * len(shown)), squeeze=False)
+    for ax, r in zip(axes[:, 0], shown, strict=True):
+        m = r.metrics
+        end = "x" if m["outcome"] == "collision" else ""
+        draw_map(flight_orchard(r.spec.conditions), [Track(r.xy_world, r.pilot, "", end)],
+                 lanes=[r.spec.conditions.row], ax=ax)
+        _frame_insets(ax, r)
+        n = len(r.takeovers)
+        takeovers = f"{n} take-over{'' if n == 1 else 's'}"
+        ax.set_title(f"{r.spec.key}: {m['outcome']}, {m['distance_m']:.1f} m, {takeovers}", fontsize=9)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _per_100m(count: float, distance: float) -> float:
+    """``count`` per 100 m of ``distance``; 0 when nothing was flown."""
+    return 100.0 * count / distance if distance > 0 else 0.0
+
+
+def _grouped_bars(ax: plt.Axes, groups: Sequence[str], values: Mapping[str, Sequence[float]]) -> None:
+    """One bar per controller (``values``: name → one value per group) in each group."""
+    x = np.arange(len(groups))
+    width = 0.8 / max(1, len(values))
+    for i, (name, v) in enumerate(values.items()):
+        ax.bar(x - 0.4 + width * (i + 0.5), v, width, label=name)
+    ax.set_xticks(x, groups, fontsize=8)
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
+
+
+def failure_figure(summaries: Mapping[str, dict], path: str | Path) -> Path:
+    """Failures per 100 m flown by cause, and by season and time of day, one bar per controller.
+
+    Top: near a missing tree, near the row's end, collisions and each take-over rule (a failure
+    can count under several). Bottom: failures per 100 m flown in each season × time of day in
+    which any controller flew. Controllers without failures draw zero bars.
+
+    Args:
+        summaries: controller name → its ``eval.failures.failure_summary``.
+        path: PNG to write.
+
+    Raises:
+        ValueError: no summaries.
+    """
+    if not summaries:
+        raise ValueError("failure_figure needs at least one controller's summary")
+    rules = [*RULES, *sorted({k for s in summaries.values() for k in s["by_rule"]} - set(RULES))]
+    causes = ["near missing tree", "near row end", "collision", *(r.replace("_", " ") for r in rules)]
+    by_cause = {
+        name: [_per_100m(c, s["distance_m"])
+               for c in (s["near_missing_tree"], s["near_row_end"], s["collisions"],
+                         *(s["by_rule"].get(r, 0) for r in rules))]
+        for name, s in summaries.items()
+    }
+    cells = [(se, t) for se in SEASONS for t in TIMES_OF_DAY
+             if any(s["distance_by_season_time_of_day"][se][t] > 0 for s in summaries.values())]
+    by_cell = {
+        name: [_per_100m(s["by_season_time_of_day"][se][t], s["distance_by_season_time_of_day"][se][t])
+               for se, t in cells]
+        for name, s in summaries.items()
+    }
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(max(7.0, 0.9 * max(len(causes), len(cells)) + 2.0), 6.4))
+    _grouped_bars(top, causes, by_cause)
+    top.set_ylabel("failures per 100 m flown")
+    top.set_title("failures by cause", fontsize=10)
+    if cells:
+        _grouped_bars(bottom, [f"{se}\n{t}" for se, t in cells], by_cell)
+    else:
+        bottom.text(0.5, 0.5, "no distance flown", ha="center", va="center", transform=bottom.transAxes)
+    bottom.set_ylabel("failures per 100 m flown")
+    bottom.set_title("failures by season and time of day", fontsize=10)
+    fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)

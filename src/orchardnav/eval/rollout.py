@@ -44,6 +44,9 @@ from orchardnav.world.conditions import FlightConditions
 
 log = logging.getLogger(__name__)
 
+MAX_TAKEOVER_FRAMES = 8
+"""Camera frames kept per flight, one per take-over: the first ones (a flight's files stay small)."""
+
 MODES = ("demonstrate", "shared", "alone")
 """``demonstrate``: the pilot flies the whole row; ``shared``: the agent flies, the pilot takes
 over when unsafe (a roll-out of Algorithm 1); ``alone``: the agent flies, nobody watches."""
@@ -97,13 +100,18 @@ class RolloutConfig:
     """Frame codec of the shards."""
 
 
+def no_frames() -> np.ndarray:
+    """The empty stack of take-over frames, (0, 0, 0, 3) uint8."""
+    return np.zeros((0, 0, 0, 3), dtype=np.uint8)
+
+
 @dataclass
 class FlightResult:
     """A flown flight: its spec, metrics and per-tick track."""
 
     spec: FlightSpec
     metrics: dict[str, Any]
-    """``eval.metrics.flight_metrics`` plus ``outcome``, ``time_s``, ``row``."""
+    """``eval.metrics.flight_metrics`` plus ``outcome``, ``time_s``, ``row``, ``takeovers``."""
     xy_world: np.ndarray
     """(N, 2) positions, world ENU, m."""
     pilot: np.ndarray
@@ -112,6 +120,24 @@ class FlightResult:
     """(N,) commands that flew."""
     shard: Path | None = None
     """The flight's one-episode dataset, when recorded."""
+    takeovers: list[dict[str, Any]] = field(default_factory=list)
+    """Each failure of the agent (a take-over, or a collision while it flew), in flight order:
+    ``{"tick": int, "x_m": float, "rules": [str]}`` (`pilot.shared_control.Takeover` without its frame)."""
+    takeover_frames: np.ndarray = field(default_factory=no_frames)
+    """(K, H, W, 3) uint8 camera frames of the first K ≤ `MAX_TAKEOVER_FRAMES` take-overs;
+    (0, 0, 0, 3) when there are none."""
+
+
+def takeover_record(flight: FlightLog) -> tuple[list[dict[str, Any]], np.ndarray]:
+    """A flight's take-overs as plain data, and the frames of the first `MAX_TAKEOVER_FRAMES`.
+
+    Returns:
+        ``[{"tick", "x_m", "rules"}]`` per take-over, and the (K, H, W, 3) uint8 frames.
+    """
+    records = [{"tick": t.tick, "x_m": t.x_m, "rules": list(t.rules)} for t in flight.takeovers]
+    kept = flight.takeovers[:MAX_TAKEOVER_FRAMES]
+    frames = np.stack([t.frame for t in kept]).astype(np.uint8) if kept else no_frames()
+    return records, frames
 
 
 # -- one flight (runs in a worker) ---------------------------------------------------------------
@@ -182,14 +208,15 @@ def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResul
         metrics = flight_metrics(flight.xy_world[:, 0], judged, flight.outcome, flight.distance)
         if spec.mode == "demonstrate":
             metrics.update(intervention_rate=None, interventions=0, interventions_per_100m=None)
-        metrics.update(time_s=flight.time, row=flight.row)
+        takeovers, frames = takeover_record(flight)
+        metrics.update(time_s=flight.time, row=flight.row, takeovers=takeovers)
         if rec is not None:
             rec.end_episode(extra={k: metrics[k] for k in ("outcome", "distance_m", "interventions")})
     finally:
         if rec is not None:
             rec.close()
     result = FlightResult(spec, metrics, flight.xy_world, flight.pilot, flight.commands,
-                          shard if cfg.record else None)
+                          shard if cfg.record else None, takeovers, frames)
     save_result(out_dir, result)
     return result
 
@@ -198,14 +225,17 @@ def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResul
 
 
 def save_result(out_dir: Path, result: FlightResult) -> None:
-    """``flights/<key>.npz`` (track) then ``flights/<key>.json`` (spec + metrics), atomically."""
+    """``flights/<key>.npz`` (track, take-over frames) then ``flights/<key>.json`` (spec +
+    metrics, whose ``takeovers`` are ``result.takeovers``), atomically."""
     folder = Path(out_dir) / "flights"
     folder.mkdir(parents=True, exist_ok=True)
     tmp = folder / f".{result.spec.key}.npz.tmp"
     with open(tmp, "wb") as f:
-        np.savez(f, xy_world=result.xy_world, pilot=result.pilot, commands=result.commands)
+        np.savez(f, xy_world=result.xy_world, pilot=result.pilot, commands=result.commands,
+                 takeover_frames=result.takeover_frames)
     os.replace(tmp, folder / f"{result.spec.key}.npz")
-    doc = {"spec": spec_doc(result.spec, out_dir), "metrics": result.metrics,
+    metrics = {**result.metrics, "takeovers": result.takeovers}
+    doc = {"spec": spec_doc(result.spec, out_dir), "metrics": metrics,
            "shard": stored_path(result.shard, out_dir) if result.shard else None}
     tmp = folder / f".{result.spec.key}.json.tmp"
     tmp.write_text(json.dumps(doc, indent=1))
@@ -213,7 +243,10 @@ def save_result(out_dir: Path, result: FlightResult) -> None:
 
 
 def load_result(out_dir: Path, key: str) -> FlightResult | None:
-    """The saved result of flight ``key`` in ``out_dir``, or None if it was not finished."""
+    """The saved result of flight ``key`` in ``out_dir``, or None if it was not finished.
+
+    Files written before take-overs were kept read back with none (no frames, no records).
+    """
     folder = Path(out_dir) / "flights"
     path = folder / f"{key}.json"
     if not path.is_file():
@@ -221,11 +254,13 @@ def load_result(out_dir: Path, key: str) -> FlightResult | None:
     doc = json.loads(path.read_text())
     with np.load(folder / f"{key}.npz") as z:
         xy, pilot, commands = z["xy_world"], z["pilot"], z["commands"]
+        frames = z["takeover_frames"] if "takeover_frames" in z.files else no_frames()
     spec = from_dict(FlightSpec, doc["spec"])
     if spec.controller:
         spec = dataclasses.replace(spec, controller=str(resolved_path(spec.controller, out_dir)))
     return FlightResult(spec, doc["metrics"], xy, pilot, commands,
-                        resolved_path(doc["shard"], out_dir) if doc.get("shard") else None)
+                        resolved_path(doc["shard"], out_dir) if doc.get("shard") else None,
+                        list(doc["metrics"].get("takeovers", [])), frames)
 
 
 def spec_doc(spec: FlightSpec, out_dir: Path) -> dict[str, Any]:

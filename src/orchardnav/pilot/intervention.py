@@ -53,11 +53,38 @@ class InterventionConfig:
             raise ValueError(f"delays and noise must be ≥ 0, got {self}")
 
 
-def is_unsafe(row: RowState, speed: float, cfg: InterventionConfig) -> bool:
-    """True when a watching pilot would judge the flight about to become unsafe."""
+RULE_OBSTACLE = "obstacle_ahead"
+"""Take-over rule: the time to reach an obstacle ahead is under ``ttc_takeover``."""
+RULE_SIDE = "side"
+"""Take-over rule: the free space to one side of the hull is under ``side_takeover``."""
+RULE_HEADING = "heading"
+"""Take-over rule: the heading leaves the row direction by more than ``heading_takeover``."""
+RULES: tuple[str, ...] = (RULE_OBSTACLE, RULE_SIDE, RULE_HEADING)
+"""The take-over rules, in the order `unsafe_reasons` reports them."""
+RULE_COLLISION = "collision"
+"""Not a rule the pilot watches: the reason recorded for a collision while the agent flew."""
+
+
+def unsafe_reasons(row: RowState, speed: float, cfg: InterventionConfig) -> tuple[str, ...]:
+    """The take-over rules that hold this tick (a subset of `RULES`, in its order).
+
+    Args:
+        row: the drone's situation in its row.
+        speed: forward-speed setpoint, m/s (floored at 0.05 for the time to an obstacle).
+        cfg: the thresholds.
+
+    Returns:
+        The names of the rules that hold; empty when the flight looks safe to the pilot.
+    """
     ttc = row.obstacle_ahead / max(speed, 0.05)
     side = min(row.left_margin, row.right_margin)
-    return ttc < cfg.ttc_takeover or side < cfg.side_takeover or abs(row.heading_error) > cfg.heading_takeover
+    holds = (ttc < cfg.ttc_takeover, side < cfg.side_takeover, abs(row.heading_error) > cfg.heading_takeover)
+    return tuple(rule for rule, h in zip(RULES, holds, strict=True) if h)
+
+
+def is_unsafe(row: RowState, speed: float, cfg: InterventionConfig) -> bool:
+    """True when a watching pilot would judge the flight about to become unsafe."""
+    return bool(unsafe_reasons(row, speed, cfg))
 
 
 def is_safe(row: RowState, speed: float, cfg: InterventionConfig) -> bool:

@@ -17,7 +17,7 @@ import numpy as np
 from orchardnav.controller import Controller
 from orchardnav.keys import AGENT, OBS_IMAGE, OBS_STATE, PILOT
 from orchardnav.pilot.expert import Expert, ExpertConfig
-from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot
+from orchardnav.pilot.intervention import RULE_COLLISION, InterventionConfig, WatchingPilot, unsafe_reasons
 from orchardnav.sim import constants as C
 from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.sim.flight import OrchardSim
@@ -143,9 +143,26 @@ class SimulatedPilot:
 
     def wants_control(self, info: dict[str, Any], speed: float) -> bool:
         """Watch one tick (``info`` from the env); True while the pilot flies."""
+        return self.watch.update(row_state(info), speed)
 
-        row = RowState(**{k: info[k] for k in RowState.__dataclass_fields__})
-        return self.watch.update(row, speed)
+
+def row_state(info: dict[str, Any]) -> RowState:
+    """The `RowState` in an env's ``info`` dict."""
+    return RowState(**{k: info[k] for k in RowState.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
+class Takeover:
+    """One failure of the agent: a take-over by the pilot, or a collision while the agent flew."""
+
+    tick: int
+    """Index in the flight's per-tick arrays of the first pilot tick (a collision: the last tick)."""
+    x_m: float
+    """Progress along the row from the flight's start, m (as in `FlightLog.failure_distances`)."""
+    rules: tuple[str, ...]
+    """Why: the take-over rules that held (``intervention.RULES``), or ``(RULE_COLLISION,)``."""
+    frame: np.ndarray
+    """(H, W, 3) uint8 RGB camera frame of that tick (a copy)."""
 
 
 @dataclass
@@ -170,6 +187,8 @@ class FlightLog:
     row: int
     failure_distances: list[float] = field(default_factory=list)
     """Distance along the row at each take-over (a failure of the agent), m."""
+    takeovers: list[Takeover] = field(default_factory=list)
+    """Each failure with its tick, reasons and camera frame, in flight order (as ``failure_distances``)."""
 
     @property
     def ticks(self) -> int:
@@ -249,16 +268,22 @@ def fly(
         agent.reset()
     speed = env.sim.speed  # type: ignore[union-attr]
     xy, flown, commands, fail = [], [], [], []
+    takeovers: list[Takeover] = []
+    reasons: tuple[str, ...] = ()  # the rules that held on the last agent tick on which any held
     interventions, pilot_flying = 0, agent is None
     x_start = furthest = float(info["progress"])
     while True:
         pilot_cmd = pilot.command(env.sim) if pilot is not None else math.nan  # type: ignore[arg-type]
         if agent is not None and pilot is not None:
             was = pilot_flying
+            if not was:  # the pilot takes over on a tick the rules hold; keep the last ones that did
+                reasons = unsafe_reasons(row_state(info), speed, pilot.cfg.intervention) or reasons
             pilot_flying = pilot.wants_control(info, speed)
             if pilot_flying and not was:
                 interventions += 1
                 fail.append(float(info["progress"]) - x_start)
+                takeovers.append(Takeover(len(xy), fail[-1], reasons, np.array(obs[OBS_IMAGE], copy=True)))
+                reasons = ()
         if agent is None:  # a demonstration: the pilot's command, perturbed
             cmd = max(-1.0, min(1.0, pilot_cmd + pilot.demo_perturbation(env.sim)))  # type: ignore[union-attr,arg-type]
         elif pilot_flying:
@@ -273,6 +298,7 @@ def fly(
         xy.append((float(env.sim.data.qpos[0]), float(env.sim.data.qpos[1])))  # type: ignore[union-attr]
         flown.append(pilot_flying)
         commands.append(cmd)
+        image = obs[OBS_IMAGE]  # this tick's frame (the env renders a new array every step)
         obs, _, terminated, truncated, info = env.step(np.array([cmd], dtype=np.float32))
         furthest = max(furthest, float(info["progress"]))
         if terminated or truncated:
@@ -280,6 +306,7 @@ def fly(
     outcome = info.get("outcome", "timeout")
     if outcome == "collision" and not pilot_flying:
         fail.append(float(info["progress"]) - x_start)  # a collision while the agent flew
+        takeovers.append(Takeover(len(xy) - 1, fail[-1], (RULE_COLLISION,), np.array(image, copy=True)))
     return FlightLog(
         np.array(xy).reshape(-1, 2),
         np.array(flown, dtype=bool),
@@ -290,4 +317,5 @@ def fly(
         interventions,
         int(info["row"]),
         fail,
+        takeovers,
     )

@@ -15,7 +15,7 @@ from matplotlib.patches import Ellipse  # noqa: E402
 
 from orchardnav.world.spec import OrchardSpec  # noqa: E402
 
-AGENT_COLOR = "tab:cyan"
+AGENT_COLOR = "tab:blue"
 PILOT_COLOR = "tab:red"
 
 
@@ -57,7 +57,7 @@ def draw_map(
 
     Args:
         spec: the orchard.
-        tracks: flown paths; agent segments in cyan, pilot segments in red.
+        tracks: flown paths; agent segments in blue, pilot segments in red.
         lanes: if given, the view is cropped to these flight rows.
         ax: axes to draw into; a new figure when None.
         flight_height: branches are drawn when they reach within 0.6 m of this height, m.
