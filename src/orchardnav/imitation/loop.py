@@ -114,17 +114,18 @@ def write_json(path: Path, doc: Any) -> None:
 def check_workdir(workdir: Path, profile: DaggerProfile) -> bool:
     """Save the profile in a new workdir or check a rerun asks for the same; True if finished."""
     workdir.mkdir(parents=True, exist_ok=True)
-    if not _holds_profile(workdir, profile):
+    if not holds_profile(workdir, profile):
         save_yaml(profile, workdir / PROFILE_FILE)
     return (workdir / SUMMARY_FILE).exists()
 
 
-def _holds_profile(workdir: Path, profile: DaggerProfile) -> bool:
-    """True if ``workdir`` holds a run of ``profile``, False if it is empty; refuses another
-    profile's run or a folder of other things. Reads only."""
+def holds_profile(workdir: Path, profile: Any, what: str = "an imitation-loop workdir") -> bool:
+    """True if ``workdir`` holds a run of ``profile`` (its ``profile.yaml``; any frozen config
+    dataclass), False if it is empty; refuses another profile's run or a folder of other
+    things, naming it ``what``. Reads only."""
     path = workdir / PROFILE_FILE
     if path.exists():
-        saved = load_yaml(DaggerProfile, path)
+        saved = load_yaml(type(profile), path)
         if to_dict(saved) != to_dict(profile):
             a, b = to_dict(saved), to_dict(profile)
             diff = sorted(k for k in a if a[k] != b.get(k))
@@ -136,7 +137,7 @@ def _holds_profile(workdir: Path, profile: DaggerProfile) -> bool:
     # A fresh workdir may hold its writer's lock, and the profile's temporary file when a kill
     # cut the profile's first save.
     if any(p.name not in (LOCK_NAME, f"{PROFILE_FILE}.tmp") for p in workdir.iterdir()):
-        raise OrchardNavError(f"{workdir}: not empty and not an imitation-loop workdir")
+        raise OrchardNavError(f"{workdir}: not empty and not {what}")
     return False
 
 
@@ -145,17 +146,22 @@ def run_dagger(
     profile: DaggerProfile,
     workers: int | None = None,
     progress: bool = True,
+    stop_after: int | None = None,
 ) -> dict[str, Any]:
     """Run (or continue) the imitation loop in ``workdir``; returns the summary.
 
     One process writes a workdir at a time (`FolderLock`): a second run on a workdir being
     written is refused, naming the writer's PID, and changes nothing. A workdir that already
     holds a finished run is left as it is (not even locked) and its summary returned.
+
+    ``stop_after`` = K runs iterations 0…K only and returns the summary so far (unfinished: no
+    ``summary.json``); a later call goes on from there. `orchardnav.report` steps several
+    controllers' loops through their iterations this way, in turn.
     """
     workdir = Path(workdir)
     check_workers(workers)
     # Refusals and a finished workdir first, reading only: no lock file is left where no run goes.
-    if workdir.is_dir() and _holds_profile(workdir, profile) and (workdir / SUMMARY_FILE).is_file():
+    if workdir.is_dir() and holds_profile(workdir, profile) and (workdir / SUMMARY_FILE).is_file():
         log.info("%s: already finished; nothing to do", workdir)
         return json.loads((workdir / SUMMARY_FILE).read_text())
     made = make_folder(workdir, "workdir", "--workdir")
@@ -173,41 +179,25 @@ def run_dagger(
             raise
         if finished:  # another process finished it meanwhile
             return json.loads((workdir / SUMMARY_FILE).read_text())
-        return _run_dagger(workdir, profile, workers, progress)
+        return _run_dagger(workdir, profile, workers, progress, stop_after)
 
 
-def _run_dagger(workdir: Path, profile: DaggerProfile, workers: int | None, progress: bool) -> dict[str, Any]:
+def _run_dagger(
+    workdir: Path, profile: DaggerProfile, workers: int | None, progress: bool, stop_after: int | None
+) -> dict[str, Any]:
     """`run_dagger` once the workdir is locked and checked."""
     policy: Path | None = None
-    bar = progress_bar(range(profile.iterations + 1), desc="iterations", disable=not progress)
+    last = profile.iterations if stop_after is None else min(stop_after, profile.iterations)
+    bar = progress_bar(range(last + 1), desc="iterations", disable=not progress)
     for k in bar:
-        here = iteration_dir(workdir, k)
-        metrics_path = here / "metrics.json"
-        if not metrics_path.exists():
-            results = roll_out(profile, k, workdir, policy, workers, progress)
-            counts = label(results)
-            draw_maps(results, here / "maps")
-            agg = here / "aggregate.json"
-            if not agg.exists():
-                write_json(agg, {"episodes": aggregate(workdir, results), **counts})
-            if not (here / "fit.json").exists():
-                run = fit(profile, k, workdir)
-                write_json(here / "fit.json", {"policy": stored_path(run, workdir)})
-            doc = iteration_metrics(results, counts)
-            doc["iteration"] = k
-            doc["controller_flown"] = stored_path(policy, workdir) if policy else None
-            doc["policy_fitted"] = stored_path(here / "policy", workdir)
-            write_json(metrics_path, doc)
-        policy = resolved_path(json.loads((here / "fit.json").read_text())["policy"], workdir)
-        if profile.eval_flights and not (here / EVAL_DIR / "metrics.json").exists():
-            results = evaluate_policy(profile, k, workdir, policy, workers, progress)
-            draw_maps(results, here / EVAL_DIR / "maps")
-            write_json(here / EVAL_DIR / "metrics.json",
-                        {"iteration": k, "policy": stored_path(policy, workdir), **eval_metrics(results)})
-        rate = json.loads(metrics_path.read_text()).get("rollouts", {}).get("intervention_rate")
+        policy = run_iteration(workdir, profile, k, policy, workers, progress)
+        rate = json.loads((iteration_dir(workdir, k) / "metrics.json").read_text()).get(
+            "rollouts", {}).get("intervention_rate")
         if rate is not None:
             bar.set_postfix(intervention_rate=f"{rate:.3f}")
         log.info("iteration %d done%s", k, f": intervention rate {rate:.3f}" if rate is not None else "")
+    if last < profile.iterations:
+        return summarize(workdir)
     if profile.eval_flights_per_row:
         here = iteration_dir(workdir, FINAL)
         if not (here / "metrics.json").exists():
@@ -221,6 +211,38 @@ def _run_dagger(workdir: Path, profile: DaggerProfile, workers: int | None, prog
     draw_plots(workdir)
     write_json(workdir / SUMMARY_FILE, summary)
     return summary
+
+
+def run_iteration(
+    workdir: Path, profile: DaggerProfile, k: int, policy: Path | None, workers: int | None, progress: bool
+) -> Path:
+    """Iteration ``k`` in a locked, checked workdir (each step skipped when its marker file
+    exists): fly with ``policy`` (None at iteration 0), label, aggregate, fit, and with
+    ``eval_flights`` evaluate the fitted policy. Returns the policy fitted at ``k``."""
+    here = iteration_dir(workdir, k)
+    metrics_path = here / "metrics.json"
+    if not metrics_path.exists():
+        results = roll_out(profile, k, workdir, policy, workers, progress)
+        counts = label(results)
+        draw_maps(results, here / "maps")
+        agg = here / "aggregate.json"
+        if not agg.exists():
+            write_json(agg, {"episodes": aggregate(workdir, results), **counts})
+        if not (here / "fit.json").exists():
+            run = fit(profile, k, workdir)
+            write_json(here / "fit.json", {"policy": stored_path(run, workdir)})
+        doc = iteration_metrics(results, counts)
+        doc["iteration"] = k
+        doc["controller_flown"] = stored_path(policy, workdir) if policy else None
+        doc["policy_fitted"] = stored_path(here / "policy", workdir)
+        write_json(metrics_path, doc)
+    fitted = resolved_path(json.loads((here / "fit.json").read_text())["policy"], workdir)
+    if profile.eval_flights and not (here / EVAL_DIR / "metrics.json").exists():
+        results = evaluate_policy(profile, k, workdir, fitted, workers, progress)
+        draw_maps(results, here / EVAL_DIR / "maps")
+        write_json(here / EVAL_DIR / "metrics.json",
+                   {"iteration": k, "policy": stored_path(fitted, workdir), **eval_metrics(results)})
+    return fitted
 
 
 def summarize(workdir: str | Path) -> dict[str, Any]:

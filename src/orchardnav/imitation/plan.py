@@ -18,6 +18,8 @@ from orchardnav.imitation.profile import DaggerProfile
 
 VAE_ONLY_TAG = "vae-only"
 """Tag of iteration-0 pilot flights that feed the VAE but not the demonstrations."""
+DEMONSTRATOR = "expert"
+"""The controller name of the pilot's demonstration flights (``EpisodeMeta.controller``)."""
 FINAL = "final"
 """The name of the last policy's evaluation flights (in place of an iteration number)."""
 
@@ -86,7 +88,8 @@ def flight_specs(
             seed = profile.seed * 1_000_003 + 500_000 + row * 1_009 + j
         specs.append(FlightSpec(
             key=key, mode=mode, controller=None if mode == "demonstrate" else str(controller_run),
-            controller_name=profile.controller,
+            # the pilot's flights name no learner: every controller's loop can share them
+            controller_name=DEMONSTRATOR if mode == "demonstrate" else profile.controller,
             conditions=profile.conditions.replace(row=row, season=season, time_of_day=tod, weather=weather),
             seed=seed, iteration=min(it, profile.iterations + 1), tags=tags,
         ))

@@ -14,12 +14,17 @@ from typing import Any
 
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import STATE_NAMES
+from orchardnav.models.dronet import DroNetConfig
+from orchardnav.models.features import Ross2013FeatureConfig
 from orchardnav.models.policy import PolicyConfig
 from orchardnav.models.registry import CONTROLLERS
+from orchardnav.models.ross2013 import Ross2013Config
 from orchardnav.models.vae import VAEConfig
 from orchardnav.pilot.shared_control import PilotConfig
 from orchardnav.sim.config import SimConfig
+from orchardnav.train.dronet import DroNetTrainConfig
 from orchardnav.train.policy import PolicyTrainConfig
+from orchardnav.train.ross2013 import Ross2013TrainConfig
 from orchardnav.train.trainer import TrainerConfig
 from orchardnav.train.vae import VAETrainConfig
 from orchardnav.world.conditions import FlightConditions
@@ -74,6 +79,11 @@ class DaggerProfile:
     """How the VAE is fitted."""
     policy: PolicyTrainConfig = field(default_factory=PolicyTrainConfig)
     """How the policy is fitted."""
+    ross2013: Ross2013TrainConfig = field(default_factory=Ross2013TrainConfig)
+    """How baseline1 is fitted (``controller: ross2013``)."""
+    dronet: DroNetTrainConfig = field(default_factory=DroNetTrainConfig)
+    """How baseline2 is fitted (``controller: dronet``); ``dronet-pretrained`` takes its own
+    defaults."""
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -129,6 +139,23 @@ QUICK_SIDE = 96
 measures 64 against 96)."""
 
 
+QUICK_DRONET_EPOCHS = 10
+"""Epochs of DroNet's fit in the quick profile (``docs/reproduce.md`` says how it was sized)."""
+
+
+def sized_ross2013(side: int) -> Ross2013TrainConfig:
+    """Baseline1 reading ``side`` px frames, as the VAE does (its other settings the defaults)."""
+    return Ross2013TrainConfig(model=Ross2013Config(features=Ross2013FeatureConfig(image_size=side)),
+                               progress=False)
+
+
+def sized_dronet(side: int, trainer: TrainerConfig) -> DroNetTrainConfig:
+    """Baseline2 on ``side`` px RGB frames, fitted by ``trainer`` without a held-out split (as the
+    quick policy)."""
+    return DroNetTrainConfig(model=DroNetConfig(image_size=side), frame_size=side,
+                             trainer=dataclasses.replace(trainer, val_fraction=0.0, patience=0))
+
+
 def quick_profile() -> DaggerProfile:
     """Scaled down for a 2-core CPU: 20 m rows, one pilot flight per row, a `QUICK_SIDE` px
     camera and a small VAE (latent 128, 30 epochs). The policy reads the latent mean: the
@@ -158,6 +185,8 @@ def quick_profile() -> DaggerProfile:
             recon_grid=8,
         ),
         eval_flights=12,
+        ross2013=sized_ross2013(QUICK_SIDE),
+        dronet=sized_dronet(QUICK_SIDE, dataclasses.replace(trainer, epochs=QUICK_DRONET_EPOCHS, lr=3e-4)),
         policy=PolicyTrainConfig(
             model=PolicyConfig(hidden=(256, 256), latent_dim=128, state_inputs=POLICY_STATE,
                                ensemble=QUICK_ENSEMBLE),
@@ -185,6 +214,8 @@ def tiny_profile() -> DaggerProfile:
         vae=VAETrainConfig(model=VAEConfig(image_size=32, latent_dim=8, channels=(4, 8, 8, 8, 8)),
                            trainer=trainer, recon_grid=0),
         policy=PolicyTrainConfig(model=PolicyConfig(hidden=(16, 16)), trainer=trainer),
+        ross2013=sized_ross2013(32),
+        dronet=sized_dronet(32, trainer),
     )
 
 

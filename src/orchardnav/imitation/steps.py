@@ -136,6 +136,17 @@ def _seeded(cfg: Any, seed: int) -> Any:
     return dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, seed=seed))
 
 
+def baseline_config(profile: DaggerProfile, iteration: int) -> Any:
+    """The training config of the profile's baseline at ``iteration``: the profile's own for
+    ``ross2013`` and ``dronet`` (seeded like the policy), the defaults for ``dronet-pretrained``."""
+    seed = profile.seed + iteration
+    if profile.controller == "ross2013":
+        return dataclasses.replace(profile.ross2013, seed=seed)
+    if profile.controller == "dronet":
+        return _seeded(profile.dronet, seed)
+    return default_config(profile.controller)
+
+
 def fit(profile: DaggerProfile, iteration: int, workdir: str | Path) -> Path:
     """Fit the controller on everything aggregated up to ``iteration``; returns the policy run.
 
@@ -149,7 +160,7 @@ def fit(profile: DaggerProfile, iteration: int, workdir: str | Path) -> Path:
     frames = [e.id for e in ds.episodes if e.meta.iteration <= iteration]
     demos = [e.id for e in ds.episodes if e.meta.iteration <= iteration and VAE_ONLY_TAG not in e.meta.tags]
     if profile.controller != "vae":
-        cfg = default_config(profile.controller)
+        cfg = baseline_config(profile, iteration)
         return _train(here / "policy", lambda resume: train_baseline(
             profile.controller, ds, here / "policy", cfg, max_iteration=iteration, episodes=demos,
             resume=resume and profile.controller != "ross2013"))
