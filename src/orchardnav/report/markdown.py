@@ -1,0 +1,265 @@
+"""``report.md``: the report document (`report.document`) as Markdown, ours beside the paper's."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from orchardnav.report.profile import NAMES
+
+
+def _pct(v: float | None) -> str:
+    return "-" if v is None else f"{100 * v:.1f} %"
+
+
+def _m(v: float | None) -> str:
+    return "-" if v is None else f"{v:.1f}"
+
+
+def _ms(v: float | None) -> str:
+    return "-" if v is None else f"{v:.2f}"
+
+
+def _p(v: float | None) -> str:
+    return "-" if v is None else f"{v:.4f}"
+
+
+def _ci(s: dict[str, Any], fmt) -> str:
+    ci = s.get("ci95")
+    return "-" if not ci else f"{fmt(ci[0])} – {fmt(ci[1])}"
+
+
+def _table(head: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + [
+        "| " + " | ".join(r) + " |" for r in rows
+    ]
+
+
+def report_markdown(doc: dict[str, Any]) -> str:
+    """The whole report as Markdown (figures linked beside it)."""
+    paper = doc["paper"]
+    out = [
+        f"# Reproduction report: profile `{doc['profile']}`, seeds {doc['seeds']}",
+        "",
+        "Simulated reproduction of the paper's evaluation (Sec. 5.2). Per-flight values are pooled "
+        "over the seeds; the spread across seeds is under *Seed spread*. Every interval is the 95 % "
+        "confidence interval of the mean (Student's t).",
+        "",
+    ]
+    out += ["## The paper's claims", ""]
+    out += _table(
+        ["claim", "reproduced here", "numbers"],
+        [
+            [c["claim"], {True: "yes", False: "no", None: "undecided"}[c["reproduced"]], c["evidence"]]
+            for c in doc["claims"]
+        ],
+    )
+    rate = doc["intervention_rate"]
+    its = list(next(iter(rate.values())))
+    out += [
+        "",
+        "## 1. Human intervention rate per iteration",
+        "",
+        "![intervention rate](intervention_rate.png)",
+        "",
+        f"Training flights of each iteration ({doc['power']['flights_per_iteration']} per controller and "
+        f"seed). Paper: {paper['final_intervention_rate']}.",
+        "",
+    ]
+    out += _table(
+        ["controller"] + [f"iteration {it}: mean (95 % CI)" for it in its],
+        [
+            [NAMES.get(c, c)] + [f"{_pct(s['mean'])} ({_ci(s, _pct)}), n = {s['n']}" for s in by.values()]
+            for c, by in rate.items()
+        ],
+    )
+    if doc["ttests"]:
+        out += [
+            "",
+            "t-tests of each baseline's per-flight rates against the VAE controller's (t > 0: the "
+            "baseline needs the pilot more). The paper's (t, p) pairs reproduce to their printed digits "
+            "with Student's equal-variance test at dof 18/19, 14 and 12, i.e. about 10, 8 and 7 flights "
+            "per controller, so Student's is the test it used; Welch's (unequal variances) is beside it.",
+            "",
+        ]
+        rows = []
+        for b, by_it in doc["ttests"].items():
+            for it, r in by_it.items():
+                w = r.get("welch") or {}
+                pp = r.get("paper") or {}
+                rows.append(
+                    [
+                        f"VAE vs {NAMES.get(b, b)}",
+                        it,
+                        _ms(r["t"]),
+                        _p(r["p"]),
+                        _ms(w.get("t")),
+                        _p(w.get("p")),
+                        _ms(pp.get("t")),
+                        _p(pp.get("p")),
+                    ]
+                )
+        out += _table(
+            ["comparison", "iteration", "Student t", "p", "Welch t", "p", "paper t", "paper p"], rows
+        )
+    pw = doc["power"]
+    out += [
+        "",
+        f"With {pw['flights_per_iteration']} flights per controller and iteration, a two-sided "
+        f"Student test at α = {pw['alpha']} detects a difference of d = {pw['detectable_effect_d']:.2f} "
+        f"standard deviations with power {pw['power']} (per seed; pooling seeds detects smaller).",
+    ]
+    out += [
+        "",
+        "## 2–3. Distance flown before a failure, after the last iteration",
+        "",
+        "![distance](distance_before_failure.png) ![unseen orchards](unseen_orchards.png)",
+        "",
+        f"Agent-flown distance per failure (take-over or collision) per flight, m; a flight without a "
+        f"failure counts its whole distance (a lower bound). Paper: {paper['distance_before_failure']} "
+        "(its distances are in figures only).",
+        "",
+    ]
+    dist = doc["distance_before_failure"]
+    ctrls = doc["controllers"]
+    out += _table(
+        ["place"] + [NAMES.get(c, c) for c in ctrls],
+        [
+            [part.replace("_", " ")]
+            + [
+                f"{_m(by[c]['mean'])} ({_ci(by[c], _m)}), n = {by[c]['n']}" if c in by else "not flown"
+                for c in ctrls
+            ]
+            for part, by in dist.items()
+        ],
+    )
+    out += [
+        "",
+        "## 4. Forward speed",
+        "",
+        "![speeds](speeds.png)",
+        "",
+        f"Unseen rows. Paper: {paper['speeds']}.",
+        "",
+    ]
+    sp = doc["speeds"]
+    speeds = list(next(iter(sp.values()))) if sp else []
+    out += _table(
+        ["controller"] + [f"{s} m/s" for s in speeds],
+        [
+            [NAMES.get(c, c)] + [f"{_m(by[s]['mean'])} ({_ci(by[s], _m)}), n = {by[s]['n']}" for s in speeds]
+            for c, by in sp.items()
+        ],
+    )
+    out += [
+        "",
+        "## 5. Processing time per frame",
+        "",
+        "From a 640×480 camera frame to the command, preprocessing included, batch 1, one thread, on "
+        "this machine's CPU through the torch path (the ONNX runtime path is not measured here); the "
+        f"paper's on a {paper['processing_time_hardware']}.",
+        "",
+    ]
+    lat = doc["processing_time_ms"]
+    out += _table(
+        ["controller", "mean ± std (ms)", "median", "p99", "2 threads: median", "backend", "paper (ms)"],
+        [
+            [
+                NAMES.get(c, c),
+                f"{_ms(e['mean'])} ± {_ms(e['std'])}",
+                _ms(e["median"]),
+                _ms(e["p99"]),
+                _ms((e.get("by_threads") or {}).get("threads_2", {}).get("median_ms")),
+                e["backend"],
+                (lambda pp: f"{pp['mean']:.2f} ± {pp['std']:.2f}" if pp else "-")(
+                    paper["processing_time_ms"].get(c)
+                ),
+            ]
+            for c, e in lat.items()
+        ],
+    )
+    out += [
+        "",
+        "## 6. The pilot's commands against each controller's predictions",
+        "",
+        "![histograms](command_histograms.png)",
+        "",
+        "On each controller's training set (the pilot's ticks of its loop). Overlap: histogram intersection "
+        "(1 = the same distribution).",
+        "",
+    ]
+    out += _table(
+        ["controller", "ticks", "intersection"],
+        [
+            [NAMES.get(c, c), str(h["ticks"]), _ms(h["intersection"])]
+            for c, h in doc["command_histograms"].items()
+        ],
+    )
+    out += [
+        "",
+        "## 7. Trajectories",
+        "",
+        "Agent blue, pilot red, the camera frame at each take-over "
+        "(first seed; the flights with most take-overs first).",
+        "",
+    ]
+    out += [f"![{f}]({f})" for f in doc.get("figures", []) if f.startswith("trajectories_")]
+    out += [
+        "",
+        "## 8. Failure analysis",
+        "",
+        "![failures](failures.png)",
+        "",
+        "Every failure of the evaluation flights: near a missing tree (within 3 m), near the row's end "
+        "(within 4 m), a collision, and the pilot's rule that fired (a failure may count under several).",
+        "",
+    ]
+    fail = doc["failures"]
+    rules = sorted({r for f in fail.values() for r in f["by_rule"]})
+    out += _table(
+        ["controller", "failures", "per 100 m", "missing tree", "row end", "collisions"] + rules,
+        [
+            [
+                NAMES.get(c, c),
+                str(f["failures"]),
+                _ms(f["failures_per_100m"]),
+                str(f["near_missing_tree"]),
+                str(f["near_row_end"]),
+                str(f["collisions"]),
+            ]
+            + [str(f["by_rule"].get(r, 0)) for r in rules]
+            for c, f in fail.items()
+        ],
+    )
+    out += ["", "## Seed spread", "", "Mean ± standard deviation over the seeds of each seed's mean.", ""]
+    out += _table(
+        ["controller", "final intervention rate", "distance before failure (m)"],
+        [
+            [
+                NAMES.get(c, c),
+                _spread(e.get("final_intervention_rate"), _pct),
+                _spread(e.get("distance_before_failure_m"), _m),
+            ]
+            for c, e in doc["seed_spread"].items()
+        ],
+    )
+    return "\n".join(out) + "\n"
+
+
+def _spread(e: dict[str, Any] | None, fmt) -> str:
+    if not e or e["mean"] is None:
+        return "-"
+    values = ", ".join(fmt(v) for v in e["values"])
+    return f"{fmt(e['mean'])} ± {fmt(e['std'])} ({values})"
+
+
+def headline(doc: dict[str, Any]) -> str:
+    """A few lines for the terminal: the final intervention rates and the paper's claims."""
+    rate = doc["intervention_rate"]
+    lines = [f"profile {doc['profile']}, seeds {doc['seeds']}"]
+    for c, by in rate.items():
+        its = ", ".join(f"{it}: {_pct(s['mean'])}" for it, s in by.items())
+        lines.append(f"  intervention rate, {NAMES.get(c, c)}: {its}")
+    for claim in doc["claims"]:
+        verdict = {True: "reproduced", False: "NOT reproduced", None: "undecided"}[claim["reproduced"]]
+        lines.append(f"  {verdict}: {claim['claim']}")
+    return "\n".join(lines)

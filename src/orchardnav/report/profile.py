@@ -1,0 +1,171 @@
+"""`ReproduceProfile`: the scale of one reproduction of the paper's evaluation, and the named ones.
+
+A profile is the loop every trained controller runs (a `DaggerProfile`; the controller and the
+seed are set per loop) and the evaluation flights flown after it. It is saved as
+``profile.yaml`` in the workdir; a rerun must ask for the same one. ``docs/reproduce.md``
+gives the sizes and why (the number of flights from the power of the t-test).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from orchardnav.errors import OrchardNavError
+from orchardnav.eval.evaluate import EVAL_ROWS
+from orchardnav.imitation.profile import DaggerProfile, paper_profile, quick_profile, tiny_profile
+from orchardnav.world.conditions import FlightConditions
+
+TRAINED = ("vae", "ross2013", "dronet")
+"""Controllers that run the loop: the paper's and its two baselines."""
+PRETRAINED = "dronet-pretrained"
+"""Flown in the evaluation only: DroNet's published weights, converted (not trained)."""
+ALL_CONTROLLERS = (*TRAINED, PRETRAINED)
+"""Everything a reproduction can fly, in the report's order."""
+NAMES = {"vae": "VAE controller", "ross2013": "baseline1 (Ross 2013)", "dronet": "baseline2 (DroNet)",
+         PRETRAINED: "baseline2 (pre-trained)"}
+"""The paper's names of the controllers."""
+
+
+@dataclass(frozen=True)
+class ReproduceProfile:
+    """Scale of one reproduction: the loop, then the evaluation flights (``profile.yaml``)."""
+
+    name: str = "paper"
+    """Profile name (for reports)."""
+    loop: DaggerProfile = field(default_factory=paper_profile)
+    """The loop each trained controller runs (its ``controller`` and ``seed`` set per loop).
+    Its training flights (``rollout_flights_per_row`` × rows per iteration) are the
+    intervention-rate sample of each iteration."""
+    controllers: tuple[str, ...] = ALL_CONTROLLERS
+    """Controllers to reproduce: some of `ALL_CONTROLLERS`, ``vae`` among them."""
+    training_rows: tuple[int, ...] = (0, 1)
+    """Training rows of the distance evaluation (paper: two of the six)."""
+    unseen_rows: tuple[int, ...] = EVAL_ROWS
+    """Rows of the mixed orchard no loop flies (paper: two)."""
+    distance_flights: int = 10
+    """Flights per controller in the training rows, and again in the unseen rows (paper: 10)."""
+    distance_weathers: tuple[str, ...] = ("sunny", "cloudy", "windy")
+    """Weathers of the distance evaluation (paper: sunny, cloudy, windy)."""
+    distance_times: tuple[str, ...] = ("morning", "afternoon")
+    """Times of day of the distance evaluation (paper: morning, afternoon)."""
+    orchards: tuple[str, ...] = ("walnut", "almond")
+    """Unseen orchard presets (paper: walnut and almond, in late spring: their preset season)."""
+    orchard_rows: tuple[int, ...] = (3, 4)
+    """Rows flown in each unseen orchard (paper: two)."""
+    orchard_flights_per_row: int = 3
+    """Flights per row there, alternating morning and afternoon (paper: three)."""
+    orchard_row_length: float | None = None
+    """Row length there, m; None: the preset's (walnut 152.4 m, almond 146.3 m, as the paper)."""
+    speeds: tuple[float, ...] = (0.6, 0.8, 1.0)
+    """Forward speeds of the speed evaluation, m/s (paper: 0.6, 0.8, 1.0)."""
+    speed_flights_per_row: int = 2
+    """Flights per unseen row at each speed (paper: two, four trials per speed)."""
+    latency_iterations: int = 200
+    """Timed frames per controller for the processing time (after 20 of warm-up)."""
+    histogram_ticks: int = 2000
+    """Most training-set ticks per controller for the command histograms."""
+    dronet_weights: str = ""
+    """DroNet's Keras ``model_weights.h5`` for ``dronet-pretrained``; empty:
+    ``$ORCHARDNAV_DRONET_WEIGHTS``."""
+
+    def __post_init__(self) -> None:
+        unknown = [c for c in self.controllers if c not in ALL_CONTROLLERS]
+        if unknown or "vae" not in self.controllers or len(set(self.controllers)) != len(self.controllers):
+            raise ValueError(
+                f"controllers must be distinct names from {list(ALL_CONTROLLERS)}, vae among them; "
+                f"got {list(self.controllers)}")
+        if set(self.training_rows) - set(self.loop.rows):
+            raise ValueError(f"training_rows {self.training_rows} must be loop rows {self.loop.rows}")
+        if set(self.unseen_rows) & set(self.loop.rows):
+            raise ValueError(f"unseen_rows {self.unseen_rows} must not be loop rows {self.loop.rows}")
+        for name in ("training_rows", "unseen_rows", "distance_weathers", "distance_times",
+                     "orchards", "orchard_rows", "speeds"):
+            if not getattr(self, name):
+                raise ValueError(f"{name} must name at least one")
+        for name in ("distance_flights", "orchard_flights_per_row", "speed_flights_per_row",
+                     "latency_iterations", "histogram_ticks"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be ≥ 1, got {getattr(self, name)}")
+        base = self.loop.conditions
+        for w in self.distance_weathers:  # every planned flight's conditions must be valid
+            for t in self.distance_times:
+                base.replace(weather=w, time_of_day=t)
+        for preset in self.orchards:
+            FlightConditions(preset=preset, row_length=self.orchard_row_length)
+        for s in self.speeds:
+            base.replace(speed=s)
+
+    @property
+    def trained(self) -> tuple[str, ...]:
+        """The controllers of this profile that run the loop."""
+        return tuple(c for c in self.controllers if c in TRAINED)
+
+
+def reproduce_loop(loop: DaggerProfile, flights_per_row: int) -> DaggerProfile:
+    """``loop`` as a reproduction runs it: ``flights_per_row`` training flights per row and
+    iteration (the intervention-rate sample), and no evaluation flights of its own (the
+    report flies those)."""
+    return dataclasses.replace(loop, rollout_flights_per_row=flights_per_row, eval_flights=0,
+                               eval_flights_per_row=0)
+
+
+def paper_reproduce() -> ReproduceProfile:
+    """The paper's scale (its loop profile, ``paper``), three training flights per row and
+    iteration; meant for a GPU."""
+    return ReproduceProfile(name="paper", loop=reproduce_loop(paper_profile(), 3))
+
+
+def standard_reproduce() -> ReproduceProfile:
+    """The paper's VAE (128 px, latent 256, β = 3) and rows (73.15 m), with the quick profile's
+    policy fitting and one pilot flight per row to start; sized for one background run on a
+    2-core CPU (``docs/reproduce.md``)."""
+    quick = quick_profile()
+    paper = paper_profile()
+    loop = dataclasses.replace(
+        quick, name="standard", conditions=paper.conditions, sim=paper.sim,
+        vae=dataclasses.replace(paper.vae, trainer=dataclasses.replace(
+            quick.vae.trainer, epochs=20)),
+        policy=dataclasses.replace(quick.policy, model=dataclasses.replace(
+            quick.policy.model, latent_dim=paper.vae.model.latent_dim)),
+        ross2013=dataclasses.replace(quick.ross2013, model=paper.ross2013.model),
+        dronet=dataclasses.replace(paper.dronet, trainer=quick.dronet.trainer),
+    )
+    return ReproduceProfile(name="standard", loop=reproduce_loop(loop, 2), distance_flights=10,
+                            orchard_row_length=None)
+
+
+def quick_reproduce() -> ReproduceProfile:
+    """The quick loop (20 m rows, 96 px) with three training flights per row and iteration
+    (18 per iteration: `docs/reproduce.md` gives the power), the paper's evaluation flights,
+    and the unseen orchards' rows cut to 40 m."""
+    return ReproduceProfile(name="quick", loop=reproduce_loop(quick_profile(), 3),
+                            orchard_row_length=40.0, latency_iterations=100, histogram_ticks=1500)
+
+
+def tiny_reproduce() -> ReproduceProfile:
+    """Seconds: the tiny loop, two flights where the paper flies ten, 6 m rows everywhere."""
+    loop = tiny_profile()
+    loop = dataclasses.replace(reproduce_loop(loop, 2), rows=(1, 2))
+    return ReproduceProfile(
+        name="tiny", loop=loop, training_rows=(1,), unseen_rows=(6,), distance_flights=2,
+        orchards=("walnut",), orchard_rows=(3,), orchard_flights_per_row=1, orchard_row_length=6.0,
+        speeds=(0.6, 1.0), speed_flights_per_row=1, latency_iterations=5, histogram_ticks=50,
+    )
+
+
+PROFILES = {"paper": paper_reproduce, "standard": standard_reproduce, "quick": quick_reproduce,
+            "tiny": tiny_reproduce}
+"""Named reproduction profiles (factories)."""
+
+
+def get_reproduce_profile(name: str, **overrides: Any) -> ReproduceProfile:
+    """Profile ``name`` with top-level fields replaced (``controllers=…``)."""
+    if name not in PROFILES:
+        raise OrchardNavError(f"unknown profile {name!r}; expected one of {sorted(PROFILES)}")
+    try:
+        return dataclasses.replace(PROFILES[name](), **{k: v for k, v in overrides.items() if v is not None})
+    except (TypeError, ValueError, OrchardNavError) as exc:
+        raise OrchardNavError(f"profile {name!r}: {exc}") from exc
+
