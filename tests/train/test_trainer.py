@@ -232,3 +232,19 @@ def test_bf16_fit_tracks_float32_and_uses_channels_last(tmp_path):
     assert fp32[-1] < 0.5 * fp32[0]  # it learns at all
     # bfloat16 keeps 8 bits of mantissa: the curves agree to a few per cent of the start
     assert torch.max(torch.abs(fp32 - bf16)) < 0.05 * fp32[0], curves
+
+
+class NormTask(LineTask):
+    """The line task through batch normalisation, which cannot train on a batch of one."""
+
+    model_name = "toy_norm"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.model = nn.Sequential(nn.Linear(1, 4), nn.BatchNorm1d(4), nn.Linear(4, 1))
+
+
+def test_a_last_batch_of_one_is_dropped_in_training(tmp_path):
+    task = NormTask()
+    result = Trainer(task, _cfg(epochs=2), _data(17, 0), _data(9, 1), tmp_path).fit()  # 17 = 2 × 8 + 1
+    assert result.epochs_run == 2 and math.isfinite(result.best_val_loss)  # validation keeps its 9 = 8 + 1

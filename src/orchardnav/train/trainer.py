@@ -332,7 +332,9 @@ class Trainer:
             return self.cfg.num_workers
         return 0 if self.device.type == "cpu" else min(8, max(0, (os.cpu_count() or 1) - 1))
 
-    def _loader(self, dataset: Dataset, sampler: Sampler[int] | None) -> DataLoader:
+    def _loader(self, dataset: Dataset, sampler: Sampler[int] | None, train: bool = False) -> DataLoader:
+        """Batches of ``dataset``; a training epoch drops a last batch of one sample, on which
+        batch normalisation cannot train (one sample of the epoch left out)."""
         workers = self._workers()
         return DataLoader(
             dataset,
@@ -343,7 +345,7 @@ class Trainer:
             pin_memory=self.device.type == "cuda",
             collate_fn=self.collate_fn,
             persistent_workers=False,
-            drop_last=False,
+            drop_last=train and len(dataset) % self.cfg.batch_size == 1 and len(dataset) > 1,
         )
 
     # --- epochs ------------------------------------------------------------------------
@@ -366,7 +368,7 @@ class Trainer:
         )
         t0 = time.perf_counter()
         with bar:
-            for raw in self._loader(self.train_set, sampler):
+            for raw in self._loader(self.train_set, sampler, train=True):
                 if self.step_in_epoch >= steps_total:
                     break
                 batch = self.task.prepare_batch(raw, True, self.rng)
