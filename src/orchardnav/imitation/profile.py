@@ -144,9 +144,10 @@ QUICK_DRONET_EPOCHS = 10
 
 
 def sized_ross2013(side: int) -> Ross2013TrainConfig:
-    """Baseline1 reading ``side`` px frames, as the VAE does (its other settings the defaults)."""
+    """Baseline1 reading ``side`` px frames, as the VAE does, fitted on every episode (as the
+    quick policy; α is still chosen by cross-validation over the episodes)."""
     return Ross2013TrainConfig(model=Ross2013Config(features=Ross2013FeatureConfig(image_size=side)),
-                               progress=False)
+                               val_fraction=0.0, progress=False)
 
 
 def sized_dronet(side: int, trainer: TrainerConfig) -> DroNetTrainConfig:
