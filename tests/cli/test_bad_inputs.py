@@ -128,6 +128,7 @@ IMPORT = "data import neptune src dst --no-progress"
 EXPERT = ("sim expert --row-length 6 --image-width 32 --image-height 32 --max-time-s 5 "
           "--presets walnut")
 DAGGER = "dagger --profile tiny"
+REPRODUCE = "reproduce --workdir w --profile tiny --controllers vae"
 
 CASES = [
     # world
@@ -195,6 +196,14 @@ CASES = [
     case(f"{DAGGER} --workdir w --workers 0", ("workers",), timeout_s=60),
     case(f"{DAGGER} --workdir f.txt", ("f.txt",), text("f.txt", "hi"), timeout_s=60),
     case(f"{DAGGER} --workdir w --camera 50", ("camera side 50", "multiple of 32")),
+    # reproduce (its refusals live in report/)
+    case(f"{REPRODUCE} --seeds 0", ("--seeds",)),
+    case(f"{REPRODUCE},apple", ("apple",)),
+    case("reproduce --workdir w --profile tiny --controllers ross2013,dronet", ("vae",)),
+    case("reproduce --workdir w --profile huge", ("huge",)),
+    case(f"{REPRODUCE} --workers 0", ("workers",)),
+    case(f"{REPRODUCE},dronet-pretrained --dronet-weights nope.h5", ("nope.h5",)),
+    case("reproduce --workdir f.txt --profile tiny --controllers vae", ("f.txt",), text("f.txt", "hi")),
 ]
 
 

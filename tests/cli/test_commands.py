@@ -122,8 +122,9 @@ def test_demo_runs_the_quick_profile(monkeypatch, tmp_path) -> None:
         return {"iterations": []}
 
     monkeypatch.setattr(loop, "run_dagger", fake)
-    invoke("demo", "--workdir", str(tmp_path / "d"))
+    out = invoke("demo", "--workdir", str(tmp_path / "d"))
     assert seen == {"workdir": tmp_path / "d", "profile": "quick"}
+    assert "orchardnav reproduce --workdir runs/reproduce --profile quick" in out
 
 
 def test_bench_sim_and_data_print_one_json_line(tmp_path) -> None:
@@ -136,7 +137,7 @@ def test_bench_sim_and_data_print_one_json_line(tmp_path) -> None:
 
 def test_every_command_has_help() -> None:
     for args in (["world", "make"], ["world", "map"], ["sim", "expert"], ["eval", "fly"], ["eval", "plots"],
-                 ["eval", "seeds"], ["eval", "ttest"], ["dagger"], ["demo"], ["bench", "sim"],
+                 ["eval", "seeds"], ["eval", "ttest"], ["dagger"], ["demo"], ["reproduce"], ["bench", "sim"],
                  ["bench", "data"], ["bench", "train"]):
         assert "Usage" in invoke(*args, "--help"), args
 

@@ -114,7 +114,16 @@ def demo(
     workdir: Path = typer.Option(Path("runs/demo"), "--workdir", help="Where the demo run goes."),
     workers: int | None = typer.Option(None, help="Roll-out processes (default: the number of cores)."),
 ) -> None:
-    """The imitation loop at the quick profile; prints the intervention rate per iteration."""
+    """The imitation loop at the quick profile; prints the intervention rate per iteration, then
+    the command that reproduces the paper's whole evaluation (too long for a demo)."""
     from orchardnav.imitation.profile import get_profile
 
     run(workdir, get_profile("quick"), workers, progress=True)
+    typer.echo(REPRODUCE_HINT)
+
+
+REPRODUCE_HINT = (
+    "The paper's whole evaluation (every controller's loop, distances, unseen orchards, speeds, "
+    "t-tests, processing time): orchardnav reproduce --workdir runs/reproduce --profile quick "
+    "(docs/reproduce.md)")
+"""What `demo` prints last: the quick report takes longer than a demo should (docs/reproduce.md)."""

@@ -145,11 +145,11 @@ def quick_reproduce() -> ReproduceProfile:
 
 
 def tiny_reproduce() -> ReproduceProfile:
-    """Seconds: the tiny loop, two flights where the paper flies ten, 6 m rows everywhere."""
-    loop = tiny_profile()
-    loop = dataclasses.replace(reproduce_loop(loop, 2), rows=(1, 2))
+    """Seconds: the tiny loop on one row (two training flights an iteration), one flight where
+    the paper flies ten, 6 m rows everywhere."""
+    loop = dataclasses.replace(reproduce_loop(tiny_profile(), 2), rows=(1,))
     return ReproduceProfile(
-        name="tiny", loop=loop, training_rows=(1,), unseen_rows=(6,), distance_flights=2,
+        name="tiny", loop=loop, training_rows=(1,), unseen_rows=(6,), distance_flights=1,
         orchards=("walnut",), orchard_rows=(3,), orchard_flights_per_row=1, orchard_row_length=6.0,
         speeds=(0.6, 1.0), speed_flights_per_row=1, latency_iterations=5, histogram_ticks=50,
     )

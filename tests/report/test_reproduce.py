@@ -1,0 +1,220 @@
+"""`orchardnav.report`: the tiny reproduction end to end, its plan, profile checks and claims."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from orchardnav.errors import OrchardNavError
+from orchardnav.models.keras_dronet import WEIGHTS_ENV
+from orchardnav.report.document import REPORT_JSON, REPORT_MD, claims
+from orchardnav.report.plan import section_specs, sections
+from orchardnav.report.profile import PRETRAINED, ReproduceProfile, get_reproduce_profile, tiny_reproduce
+from orchardnav.report.run import DEMOS_DIR, ORDER_FILE, run_reproduce, seed_dir
+
+WEIGHTS = Path(
+    os.environ.get(
+        WEIGHTS_ENV, Path(__file__).parents[2].parent / "shared/pretrained/dronet/model_weights.h5"
+    )
+)
+
+SECTIONS = (
+    "profile",
+    "seeds",
+    "intervention_rate",
+    "ttests",
+    "distance_before_failure",
+    "speeds",
+    "processing_time_ms",
+    "command_histograms",
+    "failures",
+    "seed_spread",
+    "claims",
+    "paper",
+    "power",
+    "figures",
+)
+
+
+def _tiny() -> ReproduceProfile:
+    """The tiny profile, with ``dronet-pretrained`` where DroNet's weights are at hand."""
+    if WEIGHTS.is_file():
+        return dataclasses.replace(tiny_reproduce(), dronet_weights=str(WEIGHTS))
+    return dataclasses.replace(tiny_reproduce(), controllers=("vae", "ross2013", "dronet"))
+
+
+@pytest.fixture(scope="module")
+def tiny_report(tmp_path_factory):
+    workdir = tmp_path_factory.mktemp("reproduce") / "w"
+    profile = _tiny()
+    doc = run_reproduce(workdir, profile, seeds=1, workers=1, progress=False)
+    return workdir, profile, doc
+
+
+def test_report_json_has_every_section(tiny_report) -> None:
+    workdir, profile, doc = tiny_report
+    saved = json.loads((workdir / REPORT_JSON).read_text())
+    assert saved == json.loads(json.dumps(doc))
+    assert set(SECTIONS) <= set(saved)
+    trained = ["vae", "ross2013", "dronet"]
+    assert list(saved["intervention_rate"]) == trained
+    assert set(saved["intervention_rate"]["vae"]) == {"1"}
+    rates = saved["intervention_rate"]["vae"]["1"]
+    assert rates["n"] == 2 and all(0.0 <= v <= 1.0 for v in rates["values"])
+    for b in ("ross2013", "dronet"):
+        t = saved["ttests"][b]["1"]
+        assert t["test"] == "student" and set(t["welch"]) >= {"t", "p", "dof"} and t["paper"]["t"] > 0
+    dist = saved["distance_before_failure"]
+    assert set(dist) == {"training_rows", "unseen_rows", "walnut"}
+    assert set(dist["unseen_rows"]) == set(profile.controllers)  # the pre-trained one too
+    assert set(dist["walnut"]) == set(trained)
+    assert all(v >= 0 for s in dist["training_rows"].values() for v in s["values"])
+    assert set(saved["speeds"]["vae"]) == {"0.6", "1"}
+    for c in profile.controllers:
+        lat = saved["processing_time_ms"][c]
+        assert lat["median"] > 0 and lat["backend"] in ("torch", "numpy")
+        assert saved["failures"][c]["flights"] > 0
+    assert saved["processing_time_ms"]["ross2013"]["backend"] == "numpy"
+    for c in trained:
+        h = saved["command_histograms"][c]
+        assert sum(h["pilot"]) == sum(h["prediction"]) == h["ticks"] > 0
+    assert len(saved["claims"]) == 4
+    for name in saved["figures"]:
+        assert (workdir / name).stat().st_size > 1000, name
+    text = (workdir / REPORT_MD).read_text()
+    assert "Student" in text and "Welch" in text and "34.10" in text
+
+
+def test_every_loop_starts_from_the_same_demonstrations(tiny_report) -> None:
+    workdir, profile, _ = tiny_report
+    here = seed_dir(workdir, 0)
+    demos = sorted(p.name for p in (here / DEMOS_DIR / "flights").glob("*.json"))
+    assert demos
+    for c in profile.trained:
+        for name in demos:
+            mine = json.loads((here / c / "iter_0" / "flights" / name).read_text())
+            assert mine == json.loads((here / DEMOS_DIR / "flights" / name).read_text())
+    order = json.loads((here / ORDER_FILE).read_text())["order"]
+    assert len(order) == profile.loop.iterations + 1
+    assert all(sorted(turn) == sorted(profile.trained) for turn in order)
+
+
+def test_a_finished_workdir_is_not_flown_again(tiny_report) -> None:
+    workdir, profile, doc = tiny_report
+    flights = {p: p.stat().st_mtime_ns for p in workdir.rglob("flights/*.json")}
+    again = run_reproduce(workdir, profile, seeds=1, workers=1, progress=False)
+    assert {p: p.stat().st_mtime_ns for p in workdir.rglob("flights/*.json")} == flights
+    assert again["intervention_rate"] == doc["intervention_rate"]
+
+
+def test_another_profile_is_refused(tiny_report) -> None:
+    workdir, profile, _ = tiny_report
+    other = dataclasses.replace(profile, distance_flights=3)
+    with pytest.raises(OrchardNavError, match="another profile"):
+        run_reproduce(workdir, other, seeds=1, workers=1, progress=False)
+
+
+def test_missing_weights_are_refused_before_anything_is_written(tmp_path, monkeypatch) -> None:
+    monkeypatch.delenv(WEIGHTS_ENV, raising=False)
+    with pytest.raises(OrchardNavError, match=PRETRAINED):
+        run_reproduce(tmp_path / "w", tiny_reproduce(), workers=1, progress=False)
+    with pytest.raises(OrchardNavError, match="nope.h5"):
+        run_reproduce(tmp_path / "w", dataclasses.replace(tiny_reproduce(), dronet_weights="nope.h5"))
+    assert not (tmp_path / "w").exists()
+
+
+def test_every_controller_flies_the_same_evaluation_flights(tmp_path) -> None:
+    profile = get_reproduce_profile("quick")
+    for experiment, part, flying in sections(profile):
+        plans = [section_specs(profile, 0, experiment, part, c, tmp_path / c) for c in flying]
+        strip = [
+            [dataclasses.replace(s, controller="x", controller_name="x") for s in plan] for plan in plans
+        ]
+        assert all(p == strip[0] for p in strip), (experiment, part)
+        assert len({s.seed for s in plans[0]}) == len(plans[0])
+    unseen = section_specs(profile, 0, "distance", "unseen_rows", "vae", tmp_path)
+    assert len(unseen) == 10 and {s.conditions.row for s in unseen} == {6, 7}
+    assert {s.conditions.weather for s in unseen} == {"sunny", "cloudy", "windy"}
+    assert {s.conditions.time_of_day for s in unseen} == {"morning", "afternoon"}
+    walnut = section_specs(profile, 0, "orchards", "walnut", "vae", tmp_path)
+    assert len(walnut) == 6 and {s.conditions.preset for s in walnut} == {"walnut"}
+    fast = section_specs(profile, 0, "speeds", "1", "vae", tmp_path)
+    slow = section_specs(profile, 0, "speeds", "0.6", "vae", tmp_path)
+    assert [s.conditions.replace(speed=0.6) for s in fast] == [s.conditions for s in slow]
+    assert all("dronet-pretrained" not in c for e, _, c in sections(profile) if e != "distance")
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"controllers": ("ross2013", "dronet")},
+        {"controllers": ("vae", "apple")},
+        {"unseen_rows": (1,)},
+        {"training_rows": (7,)},
+        {"distance_flights": 0},
+        {"speeds": (5.0,)},
+    ],
+)
+def test_bad_profiles_are_refused(bad) -> None:
+    with pytest.raises(OrchardNavError):
+        get_reproduce_profile("tiny", **bad)
+
+
+def _doc(vae: list[float], base: list[float], p: float, far: str) -> dict:
+    from orchardnav.eval.metrics import sample_summary
+
+    rates = {
+        c: {"1": sample_summary(v), "2": sample_summary(v)}
+        for c, v in (("vae", vae), ("ross2013", base), ("dronet", base))
+    }
+    tt = {b: {"2": {"t": 3.0, "p": p}} for b in ("ross2013", "dronet")}
+    dist = {
+        "unseen_rows": {c: sample_summary([9.0 if c == far else 3.0]) for c in ("vae", "ross2013", "dronet")}
+    }
+    speeds = {
+        c: {s: sample_summary([9.0 if c == far else 3.0]) for s in ("0.8", "1")}
+        for c in ("vae", "ross2013", "dronet")
+    }
+    return {
+        "intervention_rate": rates,
+        "ttests": tt,
+        "distance_before_failure": dist,
+        "speeds": speeds,
+        "controllers": ["vae", "ross2013", "dronet"],
+    }
+
+
+def test_claims_follow_the_numbers() -> None:
+    good = [c["reproduced"] for c in claims(_doc([0.05, 0.07], [0.3, 0.4], 0.01, "vae"))]
+    assert good == [True, True, True, True]
+    bad = [c["reproduced"] for c in claims(_doc([0.2, 0.3], [0.1, 0.15], 0.5, "dronet"))]
+    assert bad == [False, False, False, False]
+    not_significant = claims(_doc([0.05, 0.07], [0.3, 0.4], 0.2, "vae"))[1]["reproduced"]
+    assert not_significant is False
+
+
+def test_the_command_reports_a_finished_workdir(tiny_report, capsys) -> None:
+    from orchardnav.cli.main import run
+
+    workdir, profile, _ = tiny_report
+    args = [
+        "reproduce",
+        "--workdir",
+        str(workdir),
+        "--profile",
+        "tiny",
+        "--controllers",
+        ",".join(profile.controllers),
+        "--workers",
+        "1",
+        "--no-progress",
+    ]
+    if profile.dronet_weights:
+        args += ["--dronet-weights", profile.dronet_weights]
+    assert run(args) == 0
+    out = capsys.readouterr().out
+    assert "intervention rate, VAE controller" in out and "report.md" in out
