@@ -9,6 +9,7 @@ from orchardnav.eval.failures import failure_summary
 from orchardnav.eval.metrics import command_histogram, flight_metrics, pooled_metrics
 from orchardnav.eval.plots import (
     command_histograms,
+    failure_examples,
     failure_figure,
     flight_map,
     intervention_boxplot,
@@ -88,3 +89,12 @@ def test_failure_figure_per_controller_including_one_without_failures(tmp_path):
     assert failure_figure({"none": failure_summary([])}, tmp_path / "empty.png").stat().st_size > 1000
     with pytest.raises(ValueError, match="summary"):
         failure_figure({}, tmp_path / "x.png")
+
+
+def test_failure_examples_show_the_frames_by_place(tmp_path):
+    flights = _flights()
+    assert any(len(f.takeover_frames) for f in flights)
+    assert failure_examples(flights, tmp_path / "e.png").stat().st_size > 1000
+    assert failure_examples(flights[3:], tmp_path / "none.png", per_place=2).stat().st_size > 1000
+    with pytest.raises(ValueError, match="per_place"):
+        failure_examples(flights, tmp_path / "x.png", per_place=0)

@@ -244,3 +244,55 @@ def failure_figure(summaries: Mapping[str, dict], path: str | Path) -> Path:
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+FAILURE_PLACES = ("near a missing tree", "near the row end", "elsewhere")
+"""The rows of `failure_examples`, the places of the paper's failure-case figure and the rest."""
+
+
+def failure_examples(results: Sequence[FlightResult], path: str | Path, per_place: int = 4) -> Path:
+    """The camera frame at take-overs, a row per place (the paper's failure-case figure): near a
+    missing tree, near the row's end, and elsewhere; each captioned with its flight, the
+    distance along the row and the pilot's rule that fired. Only take-overs whose frame was kept
+    (`FlightResult.takeover_frames`) can be shown; a row without one says so.
+
+    Args:
+        results: flights (saved results).
+        path: PNG to write.
+        per_place: most frames per row, ≥ 1.
+    """
+    from orchardnav.eval.failures import failure_causes
+
+    if per_place < 1:
+        raise ValueError(f"per_place must be ≥ 1, got {per_place}")
+    shown: dict[str, list[tuple[np.ndarray, str]]] = {p: [] for p in FAILURE_PLACES}
+    for r in results:
+        for j, cause in enumerate(failure_causes(r)):
+            if j >= len(r.takeover_frames):
+                break
+            place = FAILURE_PLACES[0] if cause["near_missing_tree"] else (
+                FAILURE_PLACES[1] if cause["near_row_end"] else FAILURE_PLACES[2])
+            if len(shown[place]) < per_place:
+                rules = ", ".join(x.replace("_", " ") for x in cause["rules"])
+                shown[place].append((r.takeover_frames[j], f"{r.spec.key}, {cause['x_m']:.1f} m\n{rules}"))
+    size = (2.2 * per_place, 2.5 * len(FAILURE_PLACES))
+    fig, axes = plt.subplots(len(FAILURE_PLACES), per_place, figsize=size, squeeze=False)
+    for row, place in zip(axes, FAILURE_PLACES, strict=True):
+        for k, ax in enumerate(row):
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if k < len(shown[place]):
+                frame, caption = shown[place][k]
+                ax.imshow(frame)
+                ax.set_xlabel(caption, fontsize=7)
+            else:
+                ax.axis("off")
+                if k == 0:
+                    ax.text(0.5, 0.5, "no take-over here", ha="center", va="center", fontsize=8,
+                            transform=ax.transAxes)
+        row[0].set_title(place, fontsize=9, loc="left")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path

@@ -42,7 +42,7 @@ from orchardnav.eval.metrics import (
     student_ttest,
     welch_ttest,
 )
-from orchardnav.eval.plots import failure_figure, trajectory_figure
+from orchardnav.eval.plots import failure_examples, failure_figure, trajectory_figure
 from orchardnav.eval.rollout import FlightResult, load_result
 from orchardnav.imitation.loop import write_json
 from orchardnav.imitation.plan import flight_specs, iteration_dir
@@ -395,6 +395,11 @@ def draw_figures(workdir: Path, profile: ReproduceProfile, doc: dict[str, Any]) 
     save("speeds.png", lambda p: speed_plot(speeds, p))
     save("command_histograms.png", lambda p: prediction_histograms(doc["command_histograms"], p))
     save("failures.png", lambda p: failure_figure(doc["failures"], p))
+    vae_flights = [
+        r for e, part, flying in sections(profile) if "vae" in flying
+        for r in section_flights(workdir, profile, doc["seeds"][0], e, part, "vae")
+    ]
+    save("failure_examples.png", lambda p: failure_examples(vae_flights, p))
     seed = doc["seeds"][0]
     last = profile.loop.iterations
     maps = [

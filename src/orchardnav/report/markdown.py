@@ -209,6 +209,10 @@ def report_markdown(doc: dict[str, Any]) -> str:
         "",
         "![failures](failures.png)",
         "",
+        "![failure examples](failure_examples.png)",
+        "",
+        "The VAE controller's camera at its take-overs (first seed), by place.",
+        "",
         "Every failure of the evaluation flights: near a missing tree (within 3 m), near the row's end "
         "(within 4 m), a collision, and the pilot's rule that fired (a failure may count under several).",
         "",
