@@ -67,3 +67,18 @@ def test_takeover_record_keeps_the_first_frames():
     empty = FlightLog(np.zeros((3, 2)), np.zeros(3, bool), np.zeros(3), "complete", 1.0, 0.1, 0, 0)
     records, frames = takeover_record(empty)
     assert records == [] and frames.shape == (0, 0, 0, 3) and frames.dtype == np.uint8
+
+
+def test_flights_in_this_process_use_one_torch_thread_as_a_worker_does():
+    import torch
+
+    from orchardnav.eval.rollout import one_torch_thread
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        with one_torch_thread():
+            assert torch.get_num_threads() == 1
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

@@ -11,6 +11,7 @@ killed batch resumes where it stopped.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import dataclasses
 import json
@@ -20,7 +21,7 @@ import os
 import shutil
 import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -316,6 +317,23 @@ def _init_worker(parent_pid: int) -> None:
     torch.set_num_threads(1)
 
 
+@contextlib.contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Fly with one torch thread, as every worker does (`_init_worker`), then restore the count.
+
+    A flight flown in this process then computes its commands as a worker would; and two torch
+    threads on a busy 2-core machine spin-wait on each other (a tiny network took 95 ms a frame).
+    """
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def _work(args: tuple[FlightSpec, RolloutConfig, str, int]) -> FlightResult:
     spec, cfg, out_dir, parent_pid = args
     if os.getppid() != parent_pid:  # orphaned (no parent-death signal on this OS): write nothing
@@ -390,9 +408,10 @@ def run_flights(
     bar = progress_bar(total=len(specs), initial=len(results), desc=desc, disable=not progress, leave=False)
     try:
         if todo and (workers == 1 or len(todo) == 1):
-            for s in todo:
-                results[s.key] = fly_spec(s, cfg, out_dir)
-                _done(results[s.key], bar)
+            with one_torch_thread():  # as in a worker: the same numbers whoever flies it
+                for s in todo:
+                    results[s.key] = fly_spec(s, cfg, out_dir)
+                    _done(results[s.key], bar)
         elif todo:
             # An executor, not multiprocessing.Pool: a Pool whose worker is killed replaces it and
             # waits for the lost flight forever; the executor raises BrokenProcessPool.
