@@ -89,7 +89,7 @@ def eval_metrics(results: list[FlightResult]) -> dict[str, Any]:
 
 
 def draw_maps(results: list[FlightResult], folder: Path) -> None:
-    """A top-down map per flight (the pilot's segments red, the agent's cyan)."""
+    """A top-down map per flight (the pilot's segments red, the agent's blue)."""
     folder.mkdir(parents=True, exist_ok=True)
     for r in results:
         path = folder / f"{r.spec.key}.png"
