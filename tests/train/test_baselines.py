@@ -90,6 +90,25 @@ def test_ross2013_flow_uses_the_previous_tick_whoever_flew_it(tiny_dataset) -> N
     assert np.all(first.reshape(4, -1)[:, -5:] == 0.0)  # first tick: no flow
 
 
+def test_ross2013_features_are_described_once_per_tick(tiny_dataset, tmp_path, monkeypatch) -> None:
+    import orchardnav.train.ross2013 as ross
+
+    ds = FlightDataset(tiny_dataset)
+    demos = Demonstrations(ds, [0], size=64, progress=False, cache_dir=tmp_path / "cache")
+    cfg = Ross2013Config(ROSS_FLOW_FEATURES)
+    first, _ = demonstration_features(demos, cfg)
+    assert any((tmp_path / "cache").glob("ross2013-*/*.npz"))
+
+    def fail(*args, **kwargs):
+        raise AssertionError("described again")
+
+    monkeypatch.setattr(ross, "sequence_features", fail)
+    again, _ = demonstration_features(demos, cfg)
+    np.testing.assert_array_equal(first, again)
+    with pytest.raises(AssertionError, match="described again"):  # mirrored: other features
+        demonstration_features(demos, cfg, mirror=True)
+
+
 def test_ross2013_run_fits_and_flies(tiny_dataset, tmp_path) -> None:
     run = train_baseline("ross2013", tiny_dataset, tmp_path / "ross", _ross_cfg())
     metrics = json.loads((run / "metrics.json").read_text())

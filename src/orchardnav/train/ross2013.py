@@ -15,8 +15,10 @@ the held-out episodes give the validation error in ``metrics.json``.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import logging
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from orchardnav.config import to_dict
+from orchardnav.data.schema import episode_name
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import PILOT
 from orchardnav.models.checkpoint import WEIGHTS_FILE, Provenance, RunConfig, save_weights
@@ -86,6 +89,10 @@ def demonstration_features(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Ross et al. features of every demonstration (any flow against the episode's previous tick).
 
+    Features are kept per episode beside the frame cache (`FeatureCache`), so the loop's next
+    fit computes only the ticks it has not seen: an episode's frames never change (a changed
+    episode has a new fingerprint and is described again).
+
     Args:
         demos: a `Demonstrations` set (its frame cache holds every tick of each episode, so
             the previous tick is there even when someone else flew it).
@@ -103,14 +110,68 @@ def demonstration_features(
         )
     out = np.empty((len(demos), cfg.features.dim), dtype=np.float32)
     groups = np.empty(len(demos), dtype=np.int64)
-    for i in progress_bar(range(len(demos)), desc="features", disable=not progress, leave=False):
+    by_episode: dict[int, list[tuple[int, int]]] = {}
+    for i in range(len(demos)):
         eid, tick = demos.index(i)
-        frames = demos.cache.frames(eid)  # (T, 3, S, S) uint8, every tick of the episode
-        pair = np.asarray(frames[max(tick - 1, 0) : tick + 1]).transpose(0, 2, 3, 1)
-        episodes = np.array([0, 0]) if tick > 0 else np.array([0])
-        out[i] = sequence_features(pair, episodes, cfg.features, mirror=mirror)[-1]
+        by_episode.setdefault(eid, []).append((i, tick))
         groups[i] = eid
+    cache = FeatureCache(demos, cfg, mirror)
+    bar = progress_bar(total=len(demos), desc="features", disable=not progress, leave=False)
+    for eid, items in by_episode.items():
+        have = cache.load(eid)
+        known = len(have)
+        frames = demos.cache.frames(eid)  # (T, 3, S, S) uint8, every tick of the episode
+        for i, tick in items:
+            if tick not in have:
+                pair = np.asarray(frames[max(tick - 1, 0) : tick + 1]).transpose(0, 2, 3, 1)
+                episodes = np.array([0, 0]) if tick > 0 else np.array([0])
+                have[tick] = sequence_features(pair, episodes, cfg.features, mirror=mirror)[-1]
+            out[i] = have[tick]
+            bar.update()
+        if len(have) > known:
+            cache.save(eid, have)
+    bar.close()
     return out, groups
+
+
+class FeatureCache:
+    """Per-episode Ross et al. features of a dataset's ticks, in ``<frame cache>/../ross2013-<key>/``.
+
+    ``key`` hashes the feature settings (and the mirroring); each episode's file records the
+    fingerprint of the episode it describes, and a file of an older fingerprint is ignored.
+    Writes are atomic (written aside, renamed), so a killed fit leaves no half file.
+    """
+
+    def __init__(self, demos: Any, cfg: Ross2013Config, mirror: bool) -> None:
+        settings = json.dumps([to_dict(cfg.features), mirror], sort_keys=True)
+        key = hashlib.sha1(settings.encode()).hexdigest()[:12]
+        self.dir = Path(demos.cache.dir).parent / f"ross2013-{key}"
+        self.ds = demos.cache.ds
+
+    def _path(self, eid: int) -> Path:
+        return self.dir / f"{episode_name(eid)}.npz"
+
+    def load(self, eid: int) -> dict[int, np.ndarray]:
+        """Tick → features (D,) of episode ``eid`` already described (empty if none or stale)."""
+        path = self._path(eid)
+        if not path.is_file():
+            return {}
+        try:
+            with np.load(path) as z:
+                if str(z["fingerprint"]) != self.ds.fingerprint(eid):
+                    return {}
+                return {int(t): f for t, f in zip(z["ticks"], z["features"], strict=True)}
+        except (OSError, ValueError, KeyError):
+            return {}  # unreadable: describe it again
+
+    def save(self, eid: int, features: dict[int, np.ndarray]) -> None:
+        """Keep ``features`` (tick → (D,)) of episode ``eid``."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        ticks = np.array(sorted(features), dtype=np.int64)
+        tmp = self.dir / f".{episode_name(eid)}.tmp.npz"
+        np.savez(tmp, fingerprint=self.ds.fingerprint(eid), ticks=ticks,
+                 features=np.stack([features[t] for t in ticks]).astype(np.float32))
+        os.replace(tmp, self._path(eid))
 
 
 @run_folder_guard
