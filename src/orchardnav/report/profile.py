@@ -117,23 +117,29 @@ def paper_reproduce() -> ReproduceProfile:
     return ReproduceProfile(name="paper", loop=reproduce_loop(paper_profile(), 3))
 
 
+STANDARD_VAE_EPOCHS = 6
+"""Epochs of the standard profile's VAE fit (128 px, ≈ 20k frames; ``docs/reproduce.md``)."""
+
+
 def standard_reproduce() -> ReproduceProfile:
     """The paper's VAE (128 px, latent 256, β = 3) and rows (73.15 m), with the quick profile's
-    policy fitting and one pilot flight per row to start; sized for one background run on a
-    2-core CPU (``docs/reproduce.md``)."""
+    policy fitting, one pilot flight per row to start and one training flight per row and
+    iteration; six evaluation flights where the paper flies ten. Sized from step times measured
+    on a 2-core CPU for one background run of about three hours (``docs/reproduce.md``)."""
     quick = quick_profile()
     paper = paper_profile()
     loop = dataclasses.replace(
         quick, name="standard", conditions=paper.conditions, sim=paper.sim,
-        vae=dataclasses.replace(paper.vae, trainer=dataclasses.replace(
-            quick.vae.trainer, epochs=20)),
+        vae=dataclasses.replace(paper.vae, trainer=dataclasses.replace(quick.vae.trainer,
+                                                                       epochs=STANDARD_VAE_EPOCHS)),
         policy=dataclasses.replace(quick.policy, model=dataclasses.replace(
             quick.policy.model, latent_dim=paper.vae.model.latent_dim)),
         ross2013=dataclasses.replace(quick.ross2013, model=paper.ross2013.model),
-        dronet=dataclasses.replace(paper.dronet, trainer=quick.dronet.trainer),
+        dronet=dataclasses.replace(paper.dronet, trainer=dataclasses.replace(quick.dronet.trainer, epochs=6),
+                                   frame_size=paper.vae.model.image_size),
     )
-    return ReproduceProfile(name="standard", loop=reproduce_loop(loop, 2), distance_flights=10,
-                            orchard_row_length=None)
+    return ReproduceProfile(name="standard", loop=reproduce_loop(loop, 1), distance_flights=6,
+                            orchard_flights_per_row=2)
 
 
 def quick_reproduce() -> ReproduceProfile:
