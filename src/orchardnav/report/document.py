@@ -376,12 +376,16 @@ def _ci(ci: list[float] | None, fmt) -> str:
     return "-" if not ci else f"[{fmt(ci[0]).split()[0]}, {fmt(ci[1])}]"
 
 
-def draw_figures(workdir: Path, profile: ReproduceProfile, doc: dict[str, Any]) -> list[str]:
-    """The report's PNG files beside it; returns their names."""
+def draw_figures(
+    workdir: Path, profile: ReproduceProfile, doc: dict[str, Any], out: Path | None = None
+) -> list[str]:
+    """The report's PNG files, drawn from ``workdir`` into ``out`` (default: ``workdir``, beside
+    the report); returns their names."""
     names = []
+    out = Path(out) if out is not None else Path(workdir)
 
     def save(name: str, draw) -> None:
-        draw(workdir / name)
+        draw(out / name)
         names.append(name)
 
     rates = {c: {it: s["values"] for it, s in by_it.items()} for c, by_it in doc["intervention_rate"].items()}
@@ -396,7 +400,9 @@ def draw_figures(workdir: Path, profile: ReproduceProfile, doc: dict[str, Any]) 
     save("command_histograms.png", lambda p: prediction_histograms(doc["command_histograms"], p))
     save("failures.png", lambda p: failure_figure(doc["failures"], p))
     vae_flights = [
-        r for e, part, flying in sections(profile) if "vae" in flying
+        r
+        for e, part, flying in sections(profile)
+        if "vae" in flying
         for r in section_flights(workdir, profile, doc["seeds"][0], e, part, "vae")
     ]
     save("failure_examples.png", lambda p: failure_examples(vae_flights, p))
@@ -439,15 +445,20 @@ def _most_takeovers(results: list[FlightResult], n: int = 4) -> list[FlightResul
     return sorted(results, key=lambda r: -len(r.takeovers))[:n]
 
 
-def write_report(workdir: str | Path, profile: ReproduceProfile, seeds: list[int]) -> dict[str, Any]:
-    """``report.json``, the figures and ``report.md`` in ``workdir``; returns the document."""
+def write_report(
+    workdir: str | Path, profile: ReproduceProfile, seeds: list[int], out: str | Path | None = None
+) -> dict[str, Any]:
+    """``report.json``, the figures and ``report.md`` of ``seeds``' finished runs in ``workdir``,
+    written into ``out`` (default: ``workdir``); returns the document."""
     workdir = Path(workdir)
+    out = Path(out) if out is not None else workdir
+    out.mkdir(parents=True, exist_ok=True)
     doc = build_report(workdir, profile, seeds)
-    doc["figures"] = draw_figures(workdir, profile, doc)
-    write_json(workdir / REPORT_JSON, doc)
+    doc["figures"] = draw_figures(workdir, profile, doc, out)
+    write_json(out / REPORT_JSON, doc)
     from orchardnav.report.markdown import report_markdown
 
-    tmp = workdir / f".{REPORT_MD}.tmp"
+    tmp = out / f".{REPORT_MD}.tmp"
     tmp.write_text(report_markdown(doc))
-    tmp.replace(workdir / REPORT_MD)
+    tmp.replace(out / REPORT_MD)
     return doc
