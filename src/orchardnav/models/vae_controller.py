@@ -94,7 +94,8 @@ class VAEController(nn.Module):
         if self.training:
             self.eval()
         image = self.preprocess(np.asarray(obs[OBS_IMAGE]))
-        state = torch.as_tensor(np.asarray(obs[OBS_STATE], dtype=np.float32), device=self.device)
+        # a copy: a recorded state may be a read-only view
+        state = torch.as_tensor(np.array(obs[OBS_STATE], dtype=np.float32), device=self.device)
         return float(self(image, state.reshape(1, -1))[0].clamp(-1.0, 1.0))
 
 
