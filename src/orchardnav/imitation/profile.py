@@ -248,11 +248,17 @@ PROFILES = {"paper": paper_profile, "quick": quick_profile, "tiny": tiny_profile
 """Named profiles (factories)."""
 
 
-def get_profile(name: str, **overrides: Any) -> DaggerProfile:
-    """Profile ``name`` with top-level fields replaced (``iterations=…``, ``controller=…``)."""
-    if name not in PROFILES:
-        raise OrchardNavError(f"unknown profile {name!r}; expected one of {sorted(PROFILES)}")
+def named_profile(profiles: dict[str, Any], name: str, overrides: dict[str, Any]) -> Any:
+    """``profiles[name]()`` with its top-level fields replaced by the ``overrides`` not None; an
+    unknown name or a bad value is one error naming the profile."""
+    if name not in profiles:
+        raise OrchardNavError(f"unknown profile {name!r}; expected one of {sorted(profiles)}")
     try:
-        return dataclasses.replace(PROFILES[name](), **{k: v for k, v in overrides.items() if v is not None})
+        return dataclasses.replace(profiles[name](), **{k: v for k, v in overrides.items() if v is not None})
     except (TypeError, ValueError, OrchardNavError) as exc:
         raise OrchardNavError(f"profile {name!r}: {exc}") from exc
+
+
+def get_profile(name: str, **overrides: Any) -> DaggerProfile:
+    """Profile ``name`` with top-level fields replaced (``iterations=…``, ``controller=…``)."""
+    return named_profile(PROFILES, name, overrides)

@@ -12,9 +12,14 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from orchardnav.errors import OrchardNavError
 from orchardnav.eval.evaluate import EVAL_ROWS
-from orchardnav.imitation.profile import DaggerProfile, paper_profile, quick_profile, tiny_profile
+from orchardnav.imitation.profile import (
+    DaggerProfile,
+    named_profile,
+    paper_profile,
+    quick_profile,
+    tiny_profile,
+)
 from orchardnav.world.conditions import FlightConditions
 
 TRAINED = ("vae", "ross2013", "dronet")
@@ -168,10 +173,4 @@ PROFILES = {"paper": paper_reproduce, "standard": standard_reproduce, "quick": q
 
 def get_reproduce_profile(name: str, **overrides: Any) -> ReproduceProfile:
     """Profile ``name`` with top-level fields replaced (``controllers=…``)."""
-    if name not in PROFILES:
-        raise OrchardNavError(f"unknown profile {name!r}; expected one of {sorted(PROFILES)}")
-    try:
-        return dataclasses.replace(PROFILES[name](), **{k: v for k, v in overrides.items() if v is not None})
-    except (TypeError, ValueError, OrchardNavError) as exc:
-        raise OrchardNavError(f"profile {name!r}: {exc}") from exc
-
+    return named_profile(PROFILES, name, overrides)
