@@ -177,6 +177,15 @@ def test_fit_ridge_recovers_a_linear_map_and_picks_alpha_by_cv() -> None:
         fit_ridge(x, y, alphas=(0.0,))
 
 
+def test_fit_ridge_goes_on_past_a_best_alpha_at_the_top_of_its_grid() -> None:
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=(240, 20))
+    y = rng.normal(scale=0.3, size=240)  # no signal: the more shrinkage the better
+    fit = fit_ridge(x, y, groups=np.repeat(np.arange(6), 40), alphas=(0.1, 1.0), folds=3)
+    assert fit.alpha > 1.0 and len(fit.cv_mse) > 2
+    assert fit.cv_mse[fit.alpha] == min(fit.cv_mse.values()) < fit.cv_mse[1.0]
+
+
 def _fitted_model(seed: int = 5) -> Ross2013Model:
     cfg = Ross2013Config(F.Ross2013FeatureConfig(grid=(2, 2), flow=True))
     rng = np.random.default_rng(seed)

@@ -81,6 +81,10 @@ class Ross2013Model(nn.Module):
         return (z @ self.coef + self.intercept).to(features.dtype)
 
 
+RIDGE_EDGE_EXTENSIONS = 4
+"""How many times `fit_ridge` extends its α grid upward (three steps each) past a best α at its top."""
+
+
 @dataclass(frozen=True)
 class RidgeFit:
     """A fitted standardised ridge regression and how α was chosen."""
@@ -111,6 +115,8 @@ def fit_ridge(
     Frames of one flight are strongly correlated, so the folds hold out whole groups
     (episodes) when there are at least two; otherwise contiguous blocks of frames. Each fold
     refits the scaler on its training part (scikit-learn ``Pipeline`` in ``GridSearchCV``).
+    When the best α is the largest candidate, the grid goes on upward at its top step (up to
+    `RIDGE_EDGE_EXTENSIONS` times): an α at the edge is not the best one, only the best tried.
 
     Args:
         features: (N, D) frame features.
@@ -143,25 +149,21 @@ def fit_ridge(
         groups = None
     if k < 2:
         raise ValueError(f"cross-validation needs at least 2 samples, got {len(y)}")
-    pipe = make_pipeline(StandardScaler(), Ridge())
-    search = GridSearchCV(
-        pipe,
-        {"ridge__alpha": list(alphas)},
-        cv=cv,
-        scoring="neg_mean_squared_error",
-        refit=True,
-    )
-    search.fit(x, y, groups=groups)
-    scaler, ridge = search.best_estimator_[0], search.best_estimator_[1]
-    cv_mse = {
-        float(a): float(-s)
-        for a, s in zip(
-            search.cv_results_["param_ridge__alpha"],
-            search.cv_results_["mean_test_score"],
-            strict=True,
-        )
-    }
-    alpha = float(search.best_params_["ridge__alpha"])
+    grid = sorted({float(a) for a in alphas})
+    step = grid[-1] / grid[-2] if len(grid) > 1 else 10.0
+    cv_mse: dict[float, float] = {}
+    for _ in range(1 + RIDGE_EDGE_EXTENSIONS):
+        search = GridSearchCV(make_pipeline(StandardScaler(), Ridge()), {"ridge__alpha": grid}, cv=cv,
+                              scoring="neg_mean_squared_error", refit=False)
+        search.fit(x, y, groups=groups)
+        cv_mse.update({float(a): float(-s) for a, s in zip(
+            search.cv_results_["param_ridge__alpha"], search.cv_results_["mean_test_score"], strict=True)})
+        alpha = min(cv_mse, key=cv_mse.__getitem__)
+        if len(cv_mse) < 2 or alpha < max(cv_mse):
+            break
+        grid = [alpha * step ** i for i in range(1, 4)]
+    fitted = make_pipeline(StandardScaler(), Ridge(alpha=alpha)).fit(x, y)
+    scaler, ridge = fitted[0], fitted[1]
     log.info("ridge: alpha %.3g chosen by %d-fold CV (val MSE %.4f)", alpha, k, cv_mse[alpha])
     return RidgeFit(
         mean=scaler.mean_.astype(np.float64),
