@@ -36,6 +36,7 @@ SECTIONS = (
     "claims",
     "paper",
     "power",
+    "wall_time_min",
     "figures",
 )
 
@@ -83,10 +84,15 @@ def test_report_json_has_every_section(tiny_report) -> None:
         h = saved["command_histograms"][c]
         assert sum(h["pilot"]) == sum(h["prediction"]) == h["ticks"] > 0
     assert len(saved["claims"]) == 4
+    times = saved["wall_time_min"]["0"]
+    assert {"demonstrations", "evaluation", "processing time", "command histograms"} <= set(times)
+    assert {f"loop {c}" for c in trained} <= set(times)
+    assert times["total"] == pytest.approx(sum(v for k, v in times.items() if k != "total"), abs=0.1)
+    assert times["total"] > 0
     for name in saved["figures"]:
         assert (workdir / name).stat().st_size > 1000, name
     text = (workdir / REPORT_MD).read_text()
-    assert "Student" in text and "Welch" in text and "34.10" in text
+    assert "Student" in text and "Welch" in text and "34.10" in text and "## Run time" in text
 
 
 def test_every_loop_starts_from_the_same_demonstrations(tiny_report) -> None:

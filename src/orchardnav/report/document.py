@@ -21,6 +21,9 @@ across seeds of each headline number is reported beside them (`seed_spread`).
 * ``failures``: controller → `eval.failures.failure_summary` of its evaluation flights;
 * ``seed_spread``: controller → ``final_intervention_rate`` and ``distance_before_failure_m``
   (per seed values, mean, std);
+* ``wall_time_min``: seed → step group (``demonstrations``, ``loop <controller>``,
+  ``evaluation``, ``processing time``, ``command histograms``) and ``total``, minutes of wall
+  clock on the machine that ran it (from ``timings.json``; a seed without one is left out);
 * ``power``: the smallest difference the iteration t-tests detect (Cohen's d, α = 0.1,
   power 0.8) at this profile's flights per iteration;
 * ``paper``: the paper's numbers; ``claims``: each of the paper's claims, reproduced or not,
@@ -53,6 +56,7 @@ from orchardnav.report.run import (
     EVAL_DIR,
     HISTOGRAMS_FILE,
     LATENCY_FILE,
+    TIMINGS_FILE,
     controller_runs,
     loop_profile,
     read_json,
@@ -210,12 +214,31 @@ def build_report(workdir: str | Path, profile: ReproduceProfile, seeds: list[int
         "command_histograms": {c: _pooled_histogram(hists[c]) for c in trained},
         "failures": {c: failure_summary(evaluated[c]) for c in flying},
         "seed_spread": _seed_spread(per_seed_rate, per_seed_dist, iterations[-1]),
+        "wall_time_min": wall_times(workdir, seeds),
         "power": _power(profile),
         "paper": PAPER,
         "profile_settings": to_dict(profile),
     }
     doc["claims"] = claims(doc)
     return _clean(doc)
+
+
+def wall_times(workdir: Path, seeds: list[int]) -> dict[str, dict[str, float]]:
+    """Minutes each seed's steps took, grouped (``wall_time_min`` of the module's docstring)."""
+    out: dict[str, dict[str, float]] = {}
+    for seed in seeds:
+        path = seed_dir(workdir, seed) / TIMINGS_FILE
+        if not path.is_file():
+            continue
+        groups: dict[str, float] = {}
+        for step, seconds in read_json(path).items():
+            first, _, rest = step.partition(" ")
+            group = (f"loop {first}" if rest.startswith("iteration") else
+                     "evaluation" if first == "evaluation" else step)
+            groups[group] = groups.get(group, 0.0) + seconds / 60
+        groups["total"] = sum(groups.values())
+        out[str(seed)] = {k: round(v, 1) for k, v in groups.items()}
+    return out
 
 
 def _ttests(baseline: list[float], vae: list[float], paper: dict | None) -> dict[str, Any]:

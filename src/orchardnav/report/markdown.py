@@ -246,6 +246,13 @@ def report_markdown(doc: dict[str, Any]) -> str:
             for c, e in doc["seed_spread"].items()
         ],
     )
+    times = doc.get("wall_time_min") or {}
+    if times:
+        steps = list(next(iter(times.values())))
+        out += ["", "## Run time", "", "Wall-clock minutes of each seed's steps on the machine that ran it.",
+                ""]
+        out += _table(["seed", *steps],
+                      [[seed, *(f"{t.get(k, 0.0):.1f}" for k in steps)] for seed, t in times.items()])
     return "\n".join(out) + "\n"
 
 

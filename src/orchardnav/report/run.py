@@ -13,6 +13,8 @@ Per seed ``S`` (``W/seed_S/``):
 4. ``latency.json`` (processing time per frame, the torch path) and ``histograms.json`` (the
    pilot's commands against each controller's predictions on its training set).
 
+``timings.json`` holds the wall-clock seconds each step took (summed over reruns).
+
 Every step is skipped when its files exist, so a killed run rerun on the same workdir goes on;
 ``W/profile.yaml`` refuses a rerun with another profile. `report.document` then turns the
 seeds' files into ``report.json``, ``report.md`` and the figures.
@@ -25,6 +27,9 @@ import json
 import logging
 import os
 import shutil
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +59,8 @@ EVAL_DIR = "eval"
 ORDER_FILE = "order.json"
 LATENCY_FILE = "latency.json"
 HISTOGRAMS_FILE = "histograms.json"
+TIMINGS_FILE = "timings.json"
+"""``W/seed_S/timings.json``: wall-clock seconds of each step of the seed, summed over reruns."""
 DONE_FILE = "done.json"
 """``W/seed_S/done.json``: written last; the seed is complete."""
 
@@ -149,8 +156,9 @@ def run_seed(workdir: Path, profile: ReproduceProfile, seed: int, workers: int |
     trained = profile.trained
     loops = {c: loop_profile(profile, c, seed) for c in trained}
     first = loops[trained[0]]
-    demos = run_flights(flight_specs(first, 0, None), rollout_config(first), here / DEMOS_DIR,
-                        workers=workers, progress=progress, desc=f"seed {seed}: demonstrations")
+    with timed(here, "demonstrations"):
+        demos = run_flights(flight_specs(first, 0, None), rollout_config(first), here / DEMOS_DIR,
+                            workers=workers, progress=progress, desc=f"seed {seed}: demonstrations")
     order = []
     for k in range(profile.loop.iterations + 1):
         turn = [trained[i] for i in np.random.default_rng([seed, 31, k]).permutation(len(trained))]
@@ -159,7 +167,8 @@ def run_seed(workdir: Path, profile: ReproduceProfile, seed: int, workers: int |
             if k == 0:
                 share_demonstrations(here / DEMOS_DIR, here / c, loops[c], [d.spec.key for d in demos])
             log.info("seed %d, iteration %d: %s", seed, k, c)
-            run_dagger(here / c, loops[c], workers, progress, stop_after=k)
+            with timed(here, f"{c} iteration {k}"):
+                run_dagger(here / c, loops[c], workers, progress, stop_after=k)
     write_json(here / ORDER_FILE, {"order": order})
     for c in trained:
         run_dagger(here / c, loops[c], workers, progress)
@@ -167,16 +176,30 @@ def run_seed(workdir: Path, profile: ReproduceProfile, seed: int, workers: int |
     cfg = RolloutConfig(sim=profile.loop.sim, pilot=profile.loop.pilot, record=False)
     for experiment, part, flying in sections(profile):
         for c in flying:
-            run_flights(section_specs(profile, seed, experiment, part, c, runs[c]), cfg,
-                        here / EVAL_DIR / experiment / part / c, workers=workers, progress=progress,
-                        desc=f"seed {seed}: {experiment} {part}, {c}")
+            with timed(here, f"evaluation {experiment}"):
+                run_flights(section_specs(profile, seed, experiment, part, c, runs[c]), cfg,
+                            here / EVAL_DIR / experiment / part / c, workers=workers, progress=progress,
+                            desc=f"seed {seed}: {experiment} {part}, {c}")
     if not (here / LATENCY_FILE).is_file():
-        write_json(here / LATENCY_FILE, {c: measure_latency(run, profile) for c, run in runs.items()})
+        with timed(here, "processing time"):
+            write_json(here / LATENCY_FILE, {c: measure_latency(run, profile) for c, run in runs.items()})
     if not (here / HISTOGRAMS_FILE).is_file():
-        write_json(here / HISTOGRAMS_FILE, {
-            c: training_set_histogram(runs[c], here / c / DATASET_DIR, profile, seed) for c in trained})
+        with timed(here, "command histograms"):
+            write_json(here / HISTOGRAMS_FILE, {
+                c: training_set_histogram(runs[c], here / c / DATASET_DIR, profile, seed) for c in trained})
     write_json(here / DONE_FILE, {"seed": seed})
     return here
+
+
+@contextmanager
+def timed(here: Path, step: str) -> Iterator[None]:
+    """Add the wall-clock seconds of the block to ``step`` in ``here/timings.json``."""
+    start = time.perf_counter()
+    yield
+    path = here / TIMINGS_FILE
+    timings = json.loads(path.read_text()) if path.is_file() else {}
+    timings[step] = round(timings.get(step, 0.0) + time.perf_counter() - start, 1)
+    write_json(path, timings)
 
 
 def share_demonstrations(demos: Path, loop_dir: Path, loop, keys: list[str]) -> None:
