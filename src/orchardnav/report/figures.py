@@ -51,6 +51,13 @@ def _offsets(n: int, width: float) -> np.ndarray:
     return (np.arange(n) - (n - 1) / 2.0) * (width / max(n, 1))
 
 
+def _grouped_axes(groups: int, names: Sequence[str], group_width: float):
+    """A figure for ``groups`` groups of one item per name: (fig, ax, colours, item width,
+    (len(names),) item offsets within a group)."""
+    fig, ax = plt.subplots(figsize=(group_width * max(groups, 1) * max(len(names), 1) + 2.5, 3.6))
+    return fig, ax, _colours(names), 0.8 / max(len(names), 1), _offsets(len(names), 0.8)
+
+
 def _save(fig: plt.Figure, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -77,10 +84,7 @@ def rate_boxplot(
     """
     names = list(rates)
     iterations = _union(list(rates.values()))
-    colours = _colours(names)
-    fig, ax = plt.subplots(figsize=(1.1 * max(len(iterations), 1) * max(len(names), 1) + 2.5, 3.6))
-    width = 0.8 / max(len(names), 1)
-    offsets = _offsets(len(names), 0.8)
+    fig, ax, colours, width, offsets = _grouped_axes(len(iterations), names, 1.1)
     for j, name in enumerate(names):
         for k, it in enumerate(iterations):
             s = sample_summary([100.0 * v for v in rates[name].get(it, ())])
@@ -129,11 +133,8 @@ def distance_bars(
         ylabel: the value axis' label, with its unit.
     """
     names = _union(list(sections.values()))
-    colours = _colours(names)
     labels = list(sections)
-    fig, ax = plt.subplots(figsize=(1.0 * max(len(labels), 1) * max(len(names), 1) + 2.5, 3.6))
-    width = 0.8 / max(len(names), 1)
-    offsets = _offsets(len(names), 0.8)
+    fig, ax, colours, width, offsets = _grouped_axes(len(labels), names, 1.0)
     for k, section in enumerate(labels):
         for j, name in enumerate(names):
             s = sample_summary(sections[section].get(name, ()))
