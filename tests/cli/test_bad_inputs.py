@@ -77,6 +77,25 @@ def broken_vae_run(folder: Path) -> None:
     (folder / "model.safetensors").write_bytes(b"not safetensors " * 8)
 
 
+def controller_run(folder: Path, model: str = "vae_controller") -> None:
+    """A small run folder of the VAE controller or ross2013, fresh weights."""
+    from orchardnav.models.checkpoint import save_weights
+    from orchardnav.models.policy import PolicyConfig
+    from orchardnav.models.ross2013 import Ross2013Model
+    from orchardnav.models.vae_controller import VAEController, VAEControllerConfig
+
+    folder.mkdir()
+    if model == "ross2013":
+        net = Ross2013Model()
+        cfg = net.cfg
+    else:
+        cfg = VAEControllerConfig(VAEConfig(image_size=32, latent_dim=8, channels=(4, 4, 8, 8, 8)),
+                                  PolicyConfig(latent_dim=8, hidden=(16, 16)))
+        net = VAEController(cfg)
+    save_weights(net, folder / "model.safetensors", model)
+    write_run_config(folder, RunConfig(model, to_dict(cfg)))
+
+
 def held_out_pilot(path: Path) -> None:
     """Two episodes, the pilot's ticks only in the one the default hold-out (10 %, seed 0) takes."""
     val = int(np.random.default_rng(0).permutation(2)[0])
@@ -129,6 +148,7 @@ EXPERT = ("sim expert --row-length 6 --image-width 32 --image-height 32 --max-ti
           "--presets walnut")
 DAGGER = "dagger --profile tiny"
 REPRODUCE = "reproduce --workdir w --profile tiny --controllers vae"
+RUN = lambda d: controller_run(d / "run")  # noqa: E731
 
 CASES = [
     # world
@@ -204,6 +224,17 @@ CASES = [
     case(f"{REPRODUCE} --workers 0", ("workers",)),
     case(f"{REPRODUCE},dronet-pretrained --dronet-weights nope.h5", ("nope.h5",)),
     case("reproduce --workdir f.txt --profile tiny --controllers vae", ("f.txt",), text("f.txt", "hi")),
+    # export and the latency benchmark
+    case("export nope out.onnx", ("nope",)),
+    case("export run out.pt", ("out.pt", ".onnx"), RUN),
+    case("export run nowhere/out.onnx", ("nowhere",), RUN),
+    case("export run out.onnx --frame-size 48", ("--frame-size", "48"), RUN),
+    case("export run out.onnx --int8", ("--int8", "--calibration"), RUN),
+    case("export run out.onnx --check nope", ("--check", "nope"), RUN),
+    case("export run out.onnx # ross2013 has no ONNX form", ("ross2013",),
+         lambda d: controller_run(d / "run", "ross2013")),
+    case("bench latency --run apple=run", ("apple",), RUN),
+    case("bench latency --run vae=nope", ("--run", "nope")),
 ]
 
 

@@ -135,10 +135,34 @@ def test_bench_sim_and_data_print_one_json_line(tmp_path) -> None:
     assert data["recorder_ticks_per_s"] > 0 and data["loader_samples_per_s"] > 0
 
 
+def test_export_fp32_and_int8_with_its_closed_loop_check(tiny_workdir, tmp_path) -> None:
+    out = tmp_path / "policy.onnx"
+    text = invoke("export", str(tiny_workdir / "iter_1" / "policy"), str(out), "--frame-size", "32x32",
+                  "--int8", "--calibration", str(tiny_workdir / "dataset"), "--check-flights", "1",
+                  "--check-row-length", "6", "--workers", "1")
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert out.is_file() and (tmp_path / "policy-int8.onnx").is_file() and "closed loop" in text
+    assert report["fp32"]["check"]["max_abs_diff"] <= 1e-4 and report["fp32"]["check"]["frames"] == 64
+    loop = report["int8"]["closed_loop"]
+    assert loop["flights"] == 1 and loop["fp32"]["mean_m"] >= 0 and isinstance(loop["passed"], bool)
+    assert report["int8"]["command_error"]["frames"] == 64
+
+
+def test_bench_latency_times_every_backend(tiny_workdir) -> None:
+    res = json.loads(invoke("bench", "latency", "--json", "--run", f"vae={tiny_workdir / 'iter_1' / 'policy'}",
+                            "--iterations", "3", "--warmup", "1", "--frame-size", "48x64"))
+    vae = res["controllers"]["vae"]
+    assert set(vae) == {"torch", "onnxruntime", "onnxruntime_int8"}
+    for backend, by_threads in vae.items():
+        assert set(by_threads) == {"threads_1", "threads_2"}
+        assert all(e["median_ms"] > 0 and e["backend"] == backend for e in by_threads.values())
+    assert res["orderings"]["best_median_ms"]["vae"] > 0 and res["frame_hw"] == [48, 64]
+
+
 def test_every_command_has_help() -> None:
     for args in (["world", "make"], ["world", "map"], ["sim", "expert"], ["eval", "fly"], ["eval", "plots"],
                  ["eval", "seeds"], ["eval", "ttest"], ["dagger"], ["demo"], ["reproduce"], ["bench", "sim"],
-                 ["bench", "data"], ["bench", "train"]):
+                 ["bench", "data"], ["bench", "train"], ["bench", "latency"], ["export"]):
         assert "Usage" in invoke(*args, "--help"), args
 
 

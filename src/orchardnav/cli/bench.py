@@ -62,3 +62,20 @@ def sim(
     from orchardnav.bench.sim import bench_sim
 
     emit(bench_sim(preset=preset, ticks=ticks, ticks_large=ticks_large), as_json)
+
+
+@app.command("latency")
+def latency(
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON line."),
+    run: list[str] = typer.Option([], "--run", help="NAME=RUN: time this run folder as vae, dronet or "
+                                  "ross2013 (repeatable); default: all three at the paper's sizes."),
+    frame: str = typer.Option("480x640", "--frame-size", help="Camera frame HEIGHTxWIDTH, px."),
+    iterations: int = typer.Option(200, help="Timed frames per entry."),
+    warmup: int = typer.Option(20, help="Untimed frames first."),
+    int8: bool = typer.Option(True, help="Also quantise to int8 and time it."),
+) -> None:
+    """Processing time per frame: each controller on torch, onnxruntime fp32 and int8, 1 and 2 threads."""
+    from orchardnav.bench.latency import bench_latency
+    from orchardnav.cli.flags import frame_size, named_paths
+
+    emit(bench_latency(named_paths(run, "--run"), frame_size(frame), iterations, warmup, int8=int8), as_json)

@@ -180,3 +180,30 @@ def command_with_configs(
     command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
     command.__doc__ = doc
     return command
+
+
+# -- values of a few plain options ------------------------------------------------------------------
+
+
+def frame_size(text: str, flag: str = "--frame-size") -> tuple[int, int]:
+    """``"480x640"`` → (480, 640): a frame's height and width, px."""
+    try:
+        h, w = (int(v) for v in text.lower().replace("×", "x").split("x"))
+    except ValueError:
+        raise OrchardNavError(f"{flag} must be HEIGHTxWIDTH in px, e.g. 480x640; got {text!r}") from None
+    if h < 8 or w < 8:
+        raise OrchardNavError(f"{flag} must be at least 8x8 px, got {text!r}")
+    return h, w
+
+
+def named_paths(items: list[str], flag: str) -> dict[str, Path]:
+    """``["vae=runs/p", …]`` → {"vae": Path("runs/p"), …}; each path must exist."""
+    out: dict[str, Path] = {}
+    for item in items:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise OrchardNavError(f"{flag} takes NAME=PATH, got {item!r}")
+        if not Path(path).exists():
+            raise OrchardNavError(f"{flag} {name}: {path} does not exist")
+        out[name] = Path(path)
+    return out

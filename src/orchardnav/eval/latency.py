@@ -19,16 +19,20 @@ from torch import nn
 
 from orchardnav.controller import Controller
 from orchardnav.keys import OBS_IMAGE, OBS_STATE, STATE_DIM
+from orchardnav.models.onnx_runtime import OnnxController
 from orchardnav.models.registry import load_controller
 
 
 def controller_backend(controller: Controller) -> str:
-    """``"torch"`` when a network does the work, else ``"numpy"``.
+    """``"onnxruntime"`` for an exported file, ``"torch"`` when a network does the work, else
+    ``"numpy"``.
 
     A controller is torch when it is an ``nn.Module`` or holds one with trainable parameters as
     an attribute (`DroNetController.model`). The ross2013 controller holds a module of buffers
     only (its ridge fit) and computes its features in numpy, so it, like a constant, is numpy.
     """
+    if isinstance(controller, OnnxController):
+        return "onnxruntime"
     if isinstance(controller, nn.Module):
         return "torch"
     for value in vars(controller).values():

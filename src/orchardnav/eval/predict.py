@@ -21,7 +21,7 @@ CONTROLLED_BY: tuple[str, ...] = (PILOT, AGENT, "all")
 """Which ticks `dataset_predictions` may keep: the pilot's, the agent's, or every tick."""
 
 
-def _stride(total: int, max_ticks: int, seed: int) -> np.ndarray:
+def even_stride(total: int, max_ticks: int, seed: int) -> np.ndarray:
     """Positions (≤ max_ticks,) of an even stride over ``total`` items, ascending, distinct.
 
     The phase of the stride is drawn from ``seed``, so another seed picks other ticks.
@@ -79,7 +79,7 @@ def dataset_predictions(
         labels = ds.episode_ticks(eid)["pilot_command"].to_numpy(np.float64)[idx]
         known = np.isfinite(labels)
         labelled.append((eid, idx[known], labels[known]))
-    keep = _stride(sum(len(t) for _, t, _ in labelled), max_ticks, seed)
+    keep = even_stride(sum(len(t) for _, t, _ in labelled), max_ticks, seed)
     out_labels: list[np.ndarray] = []
     out_preds: list[float] = []
     start = 0
