@@ -149,8 +149,9 @@ def test_export_fp32_and_int8_with_its_closed_loop_check(tiny_workdir, tmp_path)
 
 
 def test_bench_latency_times_every_backend(tiny_workdir) -> None:
-    res = json.loads(invoke("bench", "latency", "--json", "--run", f"vae={tiny_workdir / 'iter_1' / 'policy'}",
-                            "--iterations", "3", "--warmup", "1", "--frame-size", "48x64"))
+    run = tiny_workdir / "iter_1" / "policy"
+    res = json.loads(invoke("bench", "latency", "--json", "--run", f"vae={run}", "--iterations", "3",
+                            "--warmup", "1", "--frame-size", "48x64"))
     vae = res["controllers"]["vae"]
     assert set(vae) == {"torch", "onnxruntime", "onnxruntime_int8"}
     for backend, by_threads in vae.items():

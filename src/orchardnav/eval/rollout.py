@@ -161,7 +161,8 @@ def _env(sim_cfg: SimConfig):
 def _controller(run_dir: str):
 
     path = str(Path(run_dir).resolve())
-    weights = Path(path) if Path(path).is_file() else Path(path) / "model.safetensors"  # an .onnx file or a run
+    # an exported .onnx file, or a run folder
+    weights = Path(path) if Path(path).is_file() else Path(path) / "model.safetensors"
     stamp = os.stat(weights).st_mtime_ns
     if (path, stamp) not in _CONTROLLERS:
         _CONTROLLERS.clear()
