@@ -77,9 +77,11 @@ def test_report_json_has_every_section(tiny_report) -> None:
     assert set(saved["speeds"]["vae"]) == {"0.6", "1"}
     for c in profile.controllers:
         lat = saved["processing_time_ms"][c]
-        assert lat["median"] > 0 and lat["backend"] in ("torch", "numpy")
+        assert lat["median"] > 0 and lat["backend"] in ("onnxruntime", "numpy")
         assert saved["failures"][c]["flights"] > 0
     assert saved["processing_time_ms"]["ross2013"]["backend"] == "numpy"
+    vae_time = saved["processing_time_ms"]["vae"]
+    assert vae_time["backend"] == "onnxruntime" and set(vae_time["by_backend"]) == {"torch", "onnxruntime"}
     for c in trained:
         h = saved["command_histograms"][c]
         assert sum(h["pilot"]) == sum(h["prediction"]) == h["ticks"] > 0
@@ -192,6 +194,14 @@ def _doc(vae: list[float], base: list[float], p: float, far: str) -> dict:
         "speeds": speeds,
         "controllers": ["vae", "ross2013", "dronet"],
     }
+
+
+def test_a_latency_file_of_the_torch_path_alone_is_read_as_that_backend() -> None:
+    from orchardnav.report.document import processing_time
+
+    entry = {"mean_ms": 3.0, "std_ms": 0.2, "median_ms": 2.9, "p99_ms": 4.0, "backend": "torch", "threads": 1}
+    got = processing_time([{"threads_1": entry, "threads_2": {**entry, "threads": 2}}])
+    assert got["backend"] == "torch" and got["median"] == 2.9 and set(got["by_backend"]) == {"torch"}
 
 
 def test_claims_follow_the_numbers() -> None:

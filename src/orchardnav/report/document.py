@@ -15,8 +15,9 @@ across seeds of each headline number is reported beside them (`seed_spread`).
 * ``distance_before_failure``: ``training_rows``, ``unseen_rows``, and each unseen orchard
   (``walnut``, ``almond``) → controller → `sample_summary` of the per-flight distances, m;
 * ``speeds``: controller → speed (m/s) → `sample_summary` of the per-flight distances, m;
-* ``processing_time_ms``: controller → ``mean``, ``std``, ``median``, ``p99``, ``backend``,
-  ``threads``, ``source`` (and every thread count in ``by_threads``);
+* ``processing_time_ms``: controller → ``mean``, ``std``, ``median``, ``p99`` on its deployed
+  ``backend`` (onnxruntime, or numpy for ross2013) at ``threads`` 1, ``source``, and every
+  backend and thread count in ``by_backend``;
 * ``command_histograms``: controller → ``bins``, ``pilot``, ``prediction``, ``intersection``;
 * ``failures``: controller → `eval.failures.failure_summary` of its evaluation flights;
 * ``seed_spread``: controller → ``final_intervention_rate`` and ``distance_before_failure_m``
@@ -210,7 +211,7 @@ def build_report(workdir: str | Path, profile: ReproduceProfile, seeds: list[int
             part: {c: sample_summary(v) for c, v in by_c.items()} for part, by_c in dist.items()
         },
         "speeds": {c: {s: sample_summary(v) for s, v in by_s.items()} for c, by_s in speeds.items()},
-        "processing_time_ms": {c: _latency(latency[c]) for c in flying},
+        "processing_time_ms": {c: processing_time(latency[c]) for c in flying},
         "command_histograms": {c: _pooled_histogram(hists[c]) for c in trained},
         "failures": {c: failure_summary(evaluated[c]) for c in flying},
         "seed_spread": _seed_spread(per_seed_rate, per_seed_dist, iterations[-1]),
@@ -236,8 +237,8 @@ def wall_times(workdir: Path, seeds: list[int]) -> dict[str, dict[str, float]]:
             group = (f"loop {first}" if rest.startswith("iteration") else
                      "evaluation" if first == "evaluation" else step)
             groups[group] = groups.get(group, 0.0) + seconds / 60
-        groups["total"] = sum(groups.values())
-        out[str(seed)] = {k: round(v, 1) for k, v in groups.items()}
+        rounded = {k: round(v, 1) for k, v in groups.items()}
+        out[str(seed)] = {**rounded, "total": round(sum(rounded.values()), 1)}  # adds up as shown
     return out
 
 
@@ -253,20 +254,29 @@ def _ttests(baseline: list[float], vae: list[float], paper: dict | None) -> dict
     }
 
 
-def _latency(entries: list[dict]) -> dict[str, Any]:
-    """The first seed's controller at one thread (the paper's Jetson ran one stream), with every
-    thread count kept."""
+DEPLOYED = ("onnxruntime", "numpy", "torch")
+"""The backend a controller's processing time is reported on, first available first: the
+runtime a drone flies (`orchardnav.deploy`); ross2013 has only numpy."""
+
+
+def processing_time(entries: list[dict]) -> dict[str, Any]:
+    """The first seed's controller on its deployed backend (`DEPLOYED`) at one thread (the
+    paper's Jetson ran one stream), with every backend and thread count kept. A ``latency.json``
+    of the torch path alone (``threads_N`` at the top) is read as that one backend."""
     first = entries[0]
-    one = first["threads_1"]
+    if any(k.startswith("threads_") for k in first):
+        first = {first["threads_1"]["backend"]: first}
+    backend = next(b for b in (*DEPLOYED, *first) if b in first)
+    one = first[backend]["threads_1"]
     return {
         "mean": one["mean_ms"],
         "std": one["std_ms"],
         "median": one["median_ms"],
         "p99": one["p99_ms"],
-        "backend": one["backend"],
-        "threads": one["threads"],
-        "source": "torch path (orchardnav.eval.latency): 640×480 uint8 frame → command, batch 1",
-        "by_threads": first,
+        "backend": backend,
+        "threads": 1,
+        "source": "orchardnav.deploy.latency: 640×480 uint8 frame → command, batch 1",
+        "by_backend": first,
     }
 
 

@@ -155,21 +155,24 @@ def report_markdown(doc: dict[str, Any]) -> str:
         "## 5. Processing time per frame",
         "",
         "From a 640×480 camera frame to the command, preprocessing included, batch 1, one thread, on "
-        "this machine's CPU through the torch path (the ONNX runtime path is not measured here); the "
-        f"paper's on a {paper['processing_time_hardware']}.",
+        "this machine's CPU, on the runtime a drone flies: onnxruntime for the exported networks "
+        "(`orchardnav export`), numpy for ross2013's features; torch beside it. The paper's on a "
+        f"{paper['processing_time_hardware']}.",
         "",
     ]
     lat = doc["processing_time_ms"]
     out += _table(
-        ["controller", "mean ± std (ms)", "median", "p99", "2 threads: median", "backend", "paper (ms)"],
+        ["controller", "mean ± std (ms)", "median", "p99", "2 threads: median", "backend", "torch: median",
+         "paper (ms)"],
         [
             [
                 NAMES.get(c, c),
                 f"{_ms(e['mean'])} ± {_ms(e['std'])}",
                 _ms(e["median"]),
                 _ms(e["p99"]),
-                _ms((e.get("by_threads") or {}).get("threads_2", {}).get("median_ms")),
+                _ms(e["by_backend"][e["backend"]].get("threads_2", {}).get("median_ms")),
                 e["backend"],
+                _ms(e["by_backend"].get("torch", {}).get("threads_1", {}).get("median_ms")),
                 (lambda pp: f"{pp['mean']:.2f} ± {pp['std']:.2f}" if pp else "-")(
                     paper["processing_time_ms"].get(c)
                 ),

@@ -10,7 +10,8 @@ Per seed ``S`` (``W/seed_S/``):
    seeded random order (the paper randomised it; ``order.json``).
 3. ``eval/<experiment>/<part>/<controller>/``: the evaluation flights of `report.plan` by the
    last policy of each loop, and ``dronet-pretrained`` (``W/dronet-pretrained/``, converted once).
-4. ``latency.json`` (processing time per frame, the torch path) and ``histograms.json`` (the
+4. ``latency.json`` (processing time per frame on each backend: torch or numpy, and
+   onnxruntime from the exports in ``onnx/``) and ``histograms.json`` (the
    pilot's commands against each controller's predictions on its training set).
 
 ``timings.json`` holds the wall-clock seconds each step took (summed over reruns).
@@ -35,8 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from orchardnav.deploy.latency import backend_latency
 from orchardnav.errors import OrchardNavError
-from orchardnav.eval.latency import controller_latency
 from orchardnav.eval.predict import dataset_predictions
 from orchardnav.eval.rollout import RolloutConfig, check_workers, run_flights
 from orchardnav.imitation.loop import check_workdir, holds_profile, run_dagger, write_json
@@ -55,6 +56,8 @@ from orchardnav.train.registry import train_baseline
 log = logging.getLogger(__name__)
 
 DEMOS_DIR = "demos"
+ONNX_DIR = "onnx"
+"""``W/seed_S/onnx/<controller>/fp32.onnx``: the exports the processing time is measured on."""
 EVAL_DIR = "eval"
 ORDER_FILE = "order.json"
 LATENCY_FILE = "latency.json"
@@ -182,7 +185,8 @@ def run_seed(workdir: Path, profile: ReproduceProfile, seed: int, workers: int |
                             desc=f"seed {seed}: {experiment} {part}, {c}")
     if not (here / LATENCY_FILE).is_file():
         with timed(here, "processing time"):
-            write_json(here / LATENCY_FILE, {c: measure_latency(run, profile) for c, run in runs.items()})
+            write_json(here / LATENCY_FILE, {c: measure_latency(run, profile, here / ONNX_DIR / c)
+                                             for c, run in runs.items()})
     if not (here / HISTOGRAMS_FILE).is_file():
         with timed(here, "command histograms"):
             write_json(here / HISTOGRAMS_FILE, {
@@ -232,12 +236,12 @@ def _link_or_copy(src: str | Path, dst: str | Path) -> None:
         shutil.copy2(src, dst)
 
 
-def measure_latency(run: Path, profile: ReproduceProfile) -> dict[str, Any]:
-    """Processing time per frame of the controller in ``run``: a 640×480 camera frame to the
-    command, preprocessing included, batch 1, one thread and two, on the torch path."""
-    controller = load_controller(run)
-    return {f"threads_{n}": controller_latency(controller, iterations=profile.latency_iterations, threads=n)
-            for n in (1, 2)}
+def measure_latency(run: Path, profile: ReproduceProfile, onnx_dir: Path) -> dict[str, Any]:
+    """Processing time per frame of the controller in ``run`` on each backend it has
+    (`orchardnav.deploy.latency.backend_latency`: torch or numpy, and onnxruntime fp32 for the
+    neural ones, exported into ``onnx_dir``): a 640×480 camera frame to the command,
+    preprocessing included, batch 1, one thread and two."""
+    return backend_latency(run, onnx_dir, iterations=profile.latency_iterations, int8=False)
 
 
 def training_set_histogram(run: Path, dataset: Path, profile: ReproduceProfile, seed: int) -> dict[str, Any]:
