@@ -63,15 +63,19 @@ def recorded_ticks(dataset: str | Path, n: int, frame_hw: tuple[int, int], seed:
         raise OrchardNavError(f"{dataset}: no ticks to take frames from")
     keep = even_stride(len(ticks), n, seed)
     frames, states = [], []
+    episode_states: dict[int, np.ndarray] = {}
     h, w = frame_hw
     for row in ticks.iloc[keep].itertuples():
-        image = ds.image(int(row.episode), int(row.index))
+        eid, index = int(row.episode), int(row.index)
+        image = ds.image(eid, index)
         if image.shape[:2] != (h, w):
             x = torch.nn.functional.interpolate(torch.from_numpy(image).permute(2, 0, 1)[None].float(),
                                                 size=(h, w), mode="bilinear", antialias=True)
             image = x.round().clamp(0, 255).to(torch.uint8)[0].permute(1, 2, 0).numpy()
         frames.append(image)
-        states.append(ds.states(int(row.episode))[int(row.index)])
+        if eid not in episode_states:
+            episode_states[eid] = ds.states(eid)
+        states.append(episode_states[eid][index])
     return np.stack(frames), np.stack(states).astype(np.float32)
 
 
