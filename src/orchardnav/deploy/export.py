@@ -41,6 +41,11 @@ FP32_TOLERANCE = 1e-4
 """Largest |ONNX − torch| command difference an fp32 export may have on the check frames."""
 
 
+def exportable(controller: Any) -> bool:
+    """True for a loaded controller with an ONNX form (the VAE controller, DroNet)."""
+    return isinstance(controller, (VAEController, DroNetController))
+
+
 def export_graph(controller: Any) -> torch.nn.Module:
     """The exported module of a loaded controller; ross2013 and others are refused."""
     if isinstance(controller, VAEController):

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from orchardnav.deploy.export import CAMERA_HW, export_graph, export_onnx, random_ticks
+from orchardnav.deploy.export import CAMERA_HW, export_onnx, exportable, random_ticks
 from orchardnav.deploy.quantize import quantize_int8
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.latency import controller_backend, controller_latency
@@ -55,10 +55,8 @@ def backend_latency(
     timing = {"frame_hw": frame_hw, "iterations": iterations, "warmup": warmup}
     out = {controller_backend(controller): {
         f"threads_{n}": controller_latency(controller, threads=n, **timing) for n in threads}}
-    try:
-        export_graph(controller)
-    except OrchardNavError:
-        return out  # no ONNX form
+    if not exportable(controller):
+        return out
     files = {ONNX: workdir / "fp32.onnx"}
     export_onnx(run_dir, files[ONNX], frame_hw=frame_hw)
     if int8:
