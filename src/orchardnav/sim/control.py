@@ -123,6 +123,7 @@ def cascaded_control(
     height_ref: float,
     speed_ref: float,
     yaw_rate_cmd: float,
+    lateral_ref: float = 0.0,
 ) -> np.ndarray:
     """One step of the whole cascade.
 
@@ -136,6 +137,7 @@ def cascaded_control(
         rate_body: (3,) angular velocity in body FLU, rad/s.
         height_ref: height to hold, m.  speed_ref: forward speed to hold, m/s.
         yaw_rate_cmd: commanded yaw rate, rad/s (clipped to ±``cfg.max_yaw_rate``).
+        lateral_ref: sideways speed to hold, heading frame, m/s (+ left; 0 holds the track).
 
     Returns:
         (4,) rotor thrusts, N.
@@ -150,7 +152,7 @@ def cascaded_control(
     ex = speed_ref - vx_h
     mem.int_vx = max(-2.0, min(2.0, mem.int_vx + ex * dt))
     ax = cfg.kp_vx * ex + cfg.ki_vx * mem.int_vx
-    ay = -cfg.kp_vy * vy_h
+    ay = cfg.kp_vy * (lateral_ref - vy_h)
     # Acceleration → attitude and collective thrust.
     g_az = max(0.3 * C.GRAVITY, C.GRAVITY + az)
     pitch_ref = max(-cfg.max_tilt, min(cfg.max_tilt, math.atan2(ax, g_az)))

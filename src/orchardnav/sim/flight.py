@@ -142,13 +142,23 @@ class OrchardSim:
         return False
 
     def step(self, command: float) -> None:
-        """Fly one control tick with the yaw-rate ``command`` in [-1, 1] (clipped)."""
+        """Fly one control tick with the yaw-rate ``command`` in [-1, 1] (clipped), holding the
+        flight's forward speed and height."""
         if not math.isfinite(command):
             raise ValueError(f"command must be finite, got {command}")
         command = max(-1.0, min(1.0, float(command)))
         self.last_command = command
+        self.fly(command * math.radians(self.cfg.max_yaw_rate_deg), self.speed, 0.0, self.height)
+
+    def fly(self, yaw_rate: float, speed: float, lateral: float, height: float) -> None:
+        """Fly one control tick on explicit setpoints: ``yaw_rate`` rad/s (+ left), ``speed``
+        forward and ``lateral`` sideways (+ left), m/s in the heading frame, ``height`` m.
+
+        What an autopilot's velocity setpoint comes down to (`step` is the policy's case).
+        """
+        if not all(math.isfinite(v) for v in (yaw_rate, speed, lateral, height)):
+            raise ValueError(f"setpoints must be finite, got {(yaw_rate, speed, lateral, height)}")
         cfg, m, d = self.cfg, self.model, self.data
-        yaw_rate = command * math.radians(cfg.max_yaw_rate_deg)
         dt = 1.0 / cfg.physics_hz
         self._dist.advance(cfg.ctrl_dt)
         for _ in range(cfg.n_substeps):
@@ -162,9 +172,10 @@ class OrchardSim:
                 vel,
                 (roll, pitch, yaw),
                 d.qvel[3:6],
-                self.height,
-                self.speed,
+                height,
+                speed,
                 yaw_rate,
+                lateral,
             )
             d.xfrc_applied[self._body, :3] = self._dist.force_world(vel, yaw)
             mujoco.mj_step(m, d)
