@@ -5,6 +5,7 @@ The flight flags come from `world.FlightConditions` and the camera's from `sim.S
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -58,4 +59,57 @@ app.command("expert")(command_with_configs(
     _expert,
     "The simulated pilot flies one row of each preset (default row 3): frame strips, top-down maps, "
     "a summary.",
+))
+
+
+def _serve(kw: dict[str, Any], values: dict[str, dict[str, Any]]) -> None:
+    import signal
+
+    from orchardnav.deploy.link import mavlink_address
+    from orchardnav.deploy.vehicle import SimVehicle
+    from orchardnav.pilot.shared_control import PilotConfig
+
+    mavlink_address(kw["mavlink"])
+    if kw["pilot"] not in ("simulated", "none"):
+        raise OrchardNavError(f"--pilot: 'simulated' or 'none', got {kw['pilot']!r}")
+    conditions = build_config(FlightConditions, None, values["conditions"], FlightConditions(),
+                              SERVE_STYLE)
+    sim = build_config(SimConfig, None, values["sim"], style=CAMERA_STYLE)
+    pilot = PilotConfig() if kw["pilot"] == "simulated" else None
+    vehicle = SimVehicle(kw["mavlink"], conditions, sim, pilot,
+                         seed=kw["seed"], camera_out=kw["camera_out"], in_air=kw["in_air"],
+                         log=typer.echo)
+    stopping = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.append(True))
+    camera = f", camera on {vehicle.camera.url}" if vehicle.camera else ""
+    typer.echo(f"serving a PX4 vehicle on {kw['mavlink']}{camera}: {conditions.preset} row {conditions.row}, "
+               f"{conditions.row_length:g} m", )
+    try:
+        vehicle.serve(lambda: bool(stopping), kw["max_time"])
+    finally:
+        vehicle.close()
+    typer.echo(json.dumps(vehicle.summary()))
+
+
+SERVE_STYLE = FlagStyle()
+"""Every flight condition is a flag, the preset too."""
+
+app.command("serve")(command_with_configs(
+    {"conditions": (FlightConditions, SERVE_STYLE), "sim": (SimConfig, CAMERA_STYLE)},
+    [
+        param("mavlink", str, typer.Option("udpout:127.0.0.1:14540", help="The vehicle's MAVLink address "
+                                           "(udpout: sends to a listening client, as PX4 SITL does).")),
+        param("camera_out", str | None, typer.Option(None, help="Serve the camera on orchardnav://HOST:PORT "
+                                                     "(fly --camera reads it).")),
+        param("pilot", str, typer.Option("simulated", help="simulated: the pilot watches and takes over "
+                                         "by switching to POSCTL; none: nobody does.")),
+        param("in_air", bool, typer.Option(False, help="Start armed in the air in POSCTL, as after the "
+                                           "pilot's take-off (default: on the ground, disarmed).")),
+        param("seed", int, typer.Option(0, help="Seeds the flight (start offset, gusts) and the pilot.")),
+        param("max_time", float | None, typer.Option(None, help="Stop serving after this long, s.")),
+    ],
+    _serve,
+    "The simulator as a PX4 vehicle over MAVLink, in real time: telemetry, commands, offboard "
+    "setpoints, the simulated pilot's take-overs by mode switch, the camera stream.",
 ))

@@ -1,9 +1,8 @@
 """What the onboard loop needs to know of each autopilot: its flight modes over MAVLink and the
 setpoint that makes it fly forward at a held height while the policy steers.
 
-Frames: MAVLink speaks NED (x north, y east, z down; yaw clockwise from north), the project FLU
-and ENU (REP 103; the command's + turns left). Only this package converts, here:
-a + (left) yaw rate of the policy is a − yaw rate in NED.
+Frames: MAVLink speaks NED, the project ENU and FLU (`orchardnav.deploy.frames`): a + (left)
+yaw rate of the policy is a − yaw rate in NED.
 
 * **PX4.** ``HEARTBEAT.custom_mode`` packs the main mode in bits 16–23 and the sub mode in bits
   24–31 (main 6 = OFFBOARD, 3 = POSCTL; AUTO = 4 with subs 1 READY … 6 LAND). It drops the
@@ -19,11 +18,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from pymavlink import mavutil
-
+from orchardnav.deploy.link import mav, mavutil
 from orchardnav.errors import OrchardNavError
-
-mav = mavutil.mavlink
 
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
 """PX4's main modes (``custom_mode`` bits 16–23)."""
@@ -82,6 +78,11 @@ class Autopilot:
     """``HEARTBEAT.autopilot`` it sends."""
     agent_mode: str
     """The mode the policy flies in (PX4 OFFBOARD, ArduPilot GUIDED)."""
+    pilot_modes: tuple[str, ...]
+    """Modes in which the pilot flies with the transmitter: their ticks are the pilot's data."""
+    hand_back_mode: str
+    """The mode the loop leaves the vehicle in when it stops: the transmitter flies, centred
+    sticks hold position (PX4 POSCTL, ArduPilot LOITER)."""
 
     def mode_name(self, custom_mode: int) -> str:
         """The mode a heartbeat's ``custom_mode`` says."""
@@ -117,8 +118,10 @@ class Autopilot:
 
 
 AUTOPILOTS = {
-    "px4": Autopilot("px4", mav.MAV_AUTOPILOT_PX4, "OFFBOARD"),
-    "ardupilot": Autopilot("ardupilot", mav.MAV_AUTOPILOT_ARDUPILOTMEGA, "GUIDED"),
+    "px4": Autopilot("px4", mav.MAV_AUTOPILOT_PX4, "OFFBOARD",
+                     ("POSCTL", "ALTCTL", "MANUAL", "STABILIZED", "ACRO"), "POSCTL"),
+    "ardupilot": Autopilot("ardupilot", mav.MAV_AUTOPILOT_ARDUPILOTMEGA, "GUIDED",
+                           ("LOITER", "POSHOLD", "ALT_HOLD", "STABILIZE", "ACRO"), "LOITER"),
 }
 """The autopilots the onboard loop speaks to, by ``--autopilot`` name."""
 

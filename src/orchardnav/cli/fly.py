@@ -1,0 +1,85 @@
+"""`orchardnav fly`: the onboard loop (`orchardnav.deploy.onboard`) on a drone or on `sim serve`."""
+
+from __future__ import annotations
+
+import json
+import signal
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from orchardnav.errors import OrchardNavError
+
+
+def fly(
+    connect: str = typer.Option("udpin://0.0.0.0:14540", help="The autopilot's MAVLink address "
+                                "(udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT, serial:///dev/ttyX:BAUD)."),
+    camera: str = typer.Option(..., help="The camera: orchardnav://HOST:PORT (the simulator), a V4L2 "
+                               "device (0, /dev/video0), a GStreamer pipeline, an rtsp/udp/http URL, "
+                               "realsense[:SERIAL], or a video file."),
+    controller: Path = typer.Option(..., help="A trained controller's run folder or an exported .onnx file."),
+    record: Path | None = typer.Option(None, help="Dataset folder every tick is recorded into "
+                                       "(created or appended to)."),
+    autopilot: str = typer.Option("px4", help="px4 or ardupilot."),
+    speed: float = typer.Option(0.6, help="Forward speed while the policy flies, m/s."),
+    height: float | None = typer.Option(None, help="Height to hold, m above the autopilot's origin "
+                                        "(default: where the loop engages)."),
+    rc_channel: int | None = typer.Option(None, help="RC channel of the pilot's AI-mode switch (above "
+                                          "1500 µs: the policy may fly); default: the mode alone."),
+    engage: bool = typer.Option(True, help="Ask for OFFBOARD/GUIDED after 1.5 s of streaming "
+                                "(--no-engage: the pilot switches)."),
+    arm: bool = typer.Option(False, help="Arm and take off first (the simulator; a pilot takes a real "
+                             "drone off)."),
+    max_time: float | None = typer.Option(None, help="Stop after this long, s (default: Ctrl-C)."),
+    device: str = typer.Option("cpu", help="Where a torch controller runs: cpu, cuda, auto."),
+) -> None:
+    """Fly a trained controller over MAVLink: camera and telemetry in, yaw-rate setpoints out at
+    30 Hz, the pilot's take-overs followed, every tick recorded with --record. Ctrl-C stops cleanly
+    and hands the vehicle back (PX4 POSCTL, ArduPilot LOITER)."""
+    from orchardnav.data.recorder import Recorder
+    from orchardnav.data.schema import EpisodeMeta
+    from orchardnav.deploy.autopilot import get_autopilot
+    from orchardnav.deploy.camera import open_camera
+    from orchardnav.deploy.link import MavLink, mavlink_address
+    from orchardnav.deploy.onboard import OnboardConfig, OnboardLoop, summary_dict
+    from orchardnav.keys import OBS_IMAGE, OBS_STATE, STATE_DIM
+    from orchardnav.models.registry import load_controller
+    from orchardnav.train.trainer import resolve_device
+
+    ap = get_autopilot(autopilot)
+    mavlink_address(connect)
+    cfg = OnboardConfig(speed=speed, height=height, engage=engage, arm=arm, rc_channel=rc_channel,
+                        max_time_s=max_time)
+    if not controller.exists():
+        raise OrchardNavError(f"--controller {controller}: no such run folder or .onnx file")
+    policy = load_controller(controller, device=str(resolve_device(device)))
+    cam = open_camera(camera)
+    link = MavLink(connect, source_system=1, source_component=191, peer_component=1)
+    recorder = None
+    try:
+        loop = OnboardLoop(link, cam, policy, ap, cfg, log=typer.echo)
+        loop.connect()
+        frame = cam.latest()
+        assert frame is not None
+        policy.select_action({OBS_IMAGE: frame[0], OBS_STATE: np.zeros(STATE_DIM, np.float32)})
+        if record is not None:
+            recorder = Recorder(record)
+            loop.recorder = recorder
+            loop.meta = EpisodeMeta(source="mavlink", controller=str(controller.name),
+                                    checkpoint=str(controller.resolve()),
+                                    tags=(f"autopilot:{ap.name}",),
+                                    config={"connect": connect, "camera": camera, "speed": speed,
+                                            "rc_channel": rc_channel})
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: loop.stop())
+        typer.echo(f"flying {controller} on {connect} ({ap.name}), camera {camera}")
+        summary = loop.run()
+    finally:
+        if recorder is not None:
+            recorder.close()
+        cam.close()
+        link.close()
+    typer.echo(json.dumps(summary_dict(summary)))
+    if record is not None:
+        typer.echo(f"recorded {summary.recorded} ticks into {record}")

@@ -1,0 +1,338 @@
+"""The onboard loop (``orchardnav fly``): camera and telemetry in, the policy's yaw rate out over
+MAVLink at 30 Hz, the pilot's take-overs and hand-backs followed, every tick recorded.
+
+Each tick:
+
+1. read what the autopilot sent (`MavLink.poll`) and the newest camera frame;
+2. the watchdog's verdict (`orchardnav.deploy.watchdog`): no HEARTBEAT for 1 s → send nothing
+   (the autopilot's own failsafe has it); a frame older than 100 ms, stale telemetry or an
+   inference overrun → yaw rate 0 and no forward speed (hold);
+3. who flies: the agent in the agent mode (PX4 OFFBOARD, ArduPilot GUIDED, and the RC switch
+   where one is configured), else the pilot;
+4. the policy's command from the frame and the state (`frames.policy_state`), and the setpoint
+   (`Autopilot.setpoint`): height held where the loop engaged, forward at ``speed``. It streams
+   while the pilot flies too, so that the pilot can hand back;
+5. with a recorder, the tick: frame, state, the command that flew (the policy's, or while the
+   pilot flies the measured yaw rate, also recorded as ``pilot_command``), ``controlled_by``, and
+   the policy's own command in the extra column ``agent_command``. Ticks in other modes
+   (take-off, landing, RTL) and ticks without a fresh frame are not data and are not recorded.
+
+It streams for ``stream_s`` (> 1 s) before asking for the agent mode once; after that the mode
+is the pilot's to switch. It stops on `stop` (SIGINT), at ``max_time_s``, or when the vehicle
+disarms after it flew, leaving the vehicle in the hand-back mode (PX4 POSCTL, ArduPilot LOITER).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from orchardnav.controller import Controller
+from orchardnav.data.recorder import Recorder
+from orchardnav.data.schema import EpisodeMeta
+from orchardnav.deploy import frames as F
+from orchardnav.deploy.autopilot import Autopilot
+from orchardnav.deploy.camera import CameraSource
+from orchardnav.deploy.link import MavLink, mav
+from orchardnav.deploy.watchdog import (
+    FLY,
+    HOLD,
+    STOP,
+    Verdict,
+    Watchdog,
+    WatchdogConfig,
+    pilot_command,
+    who_flies,
+)
+from orchardnav.errors import OrchardNavError
+from orchardnav.keys import AGENT, MAX_YAW_RATE_DEG, OBS_IMAGE, OBS_STATE, PILOT
+from orchardnav.tick import Tick
+
+AGENT_COMMAND = "agent_command"
+"""Extra column: the policy's command on every recorded tick, also while the pilot flies."""
+
+
+@dataclass(frozen=True)
+class OnboardConfig:
+    """Settings of the onboard loop (s, m, m/s)."""
+
+    rate_hz: float = 30.0
+    """Ticks per second."""
+    speed: float = 0.6
+    """Forward speed while the agent flies, m/s."""
+    height: float | None = None
+    """Height to hold, m above the autopilot's origin; None: the height where the loop engaged."""
+    engage: bool = True
+    """Ask for the agent mode after streaming ``stream_s``; False leaves it to the pilot's switch."""
+    stream_s: float = 1.5
+    """Setpoints streamed before asking for the agent mode (PX4 wants > 1 s)."""
+    arm: bool = False
+    """Arm and take off first (the simulator, a bench test); a pilot takes a real drone off."""
+    rc_channel: int | None = None
+    """1-based RC channel of the pilot's "AI mode" switch (the authors: 7); None: the mode alone."""
+    rc_threshold: int = 1500
+    """Above this, µs, the switch says agent."""
+    telemetry_timeout_s: float = 0.5
+    """ATTITUDE or LOCAL_POSITION_NED older than this: hold."""
+    max_time_s: float | None = None
+    """Stop after this long; None: until stopped."""
+    heartbeat_wait_s: float = 10.0
+    """How long to wait for the autopilot's first HEARTBEAT."""
+    camera_wait_s: float = 5.0
+    """How long to wait for the camera's first frame."""
+    watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
+
+    def __post_init__(self) -> None:
+        if not self.rate_hz > 0 or not self.speed >= 0 or self.stream_s <= 1.0:
+            raise OrchardNavError(f"onboard loop needs rate_hz > 0, speed ≥ 0 and stream_s > 1 s, got {self}")
+        if self.rc_channel is not None and not 1 <= self.rc_channel <= 18:
+            raise OrchardNavError(f"rc_channel must be in 1–18, got {self.rc_channel}")
+
+
+@dataclass
+class OnboardSummary:
+    """What happened, counted by tick."""
+
+    ticks: int = 0
+    agent_ticks: int = 0
+    pilot_ticks: int = 0
+    hold_ticks: int = 0
+    stop_ticks: int = 0
+    recorded: int = 0
+    takeovers: int = 0
+    handbacks: int = 0
+    events: list[tuple[float, str]] = field(default_factory=list)
+    """(time since start, s; what) for every change: mode, who flies, watchdog verdict."""
+    setpoints: list[tuple[float, float, float]] = field(default_factory=list)
+    """(time since start, s; forward speed, m/s; yaw rate NED, rad/s) of every setpoint sent."""
+    outcome: str = ""
+
+
+class OnboardLoop:
+    """The loop over one link, one camera and one controller.
+
+    Args:
+        link: connected to the autopilot.
+        camera: the front camera.
+        controller: the policy (`orchardnav.controller.Controller`).
+        autopilot: `AUTOPILOTS` entry.
+        cfg: settings.
+        recorder: where ticks go (an episode is begun and ended here), or None.
+        meta: the recorded episode's metadata.
+        log: where status lines go.
+    """
+
+    def __init__(self, link: MavLink, camera: CameraSource, controller: Controller, autopilot: Autopilot,
+                 cfg: OnboardConfig | None = None, recorder: Recorder | None = None,
+                 meta: EpisodeMeta | None = None, log: Callable[[str], None] = print) -> None:
+        self.link, self.camera, self.controller, self.autopilot = link, camera, controller, autopilot
+        self.cfg = cfg or OnboardConfig()
+        self.recorder, self.meta, self.log = recorder, meta, log
+        self.watchdog = Watchdog(self.cfg.watchdog)
+        self.stop_event = threading.Event()
+        self.summary = OnboardSummary()
+        self._start = time.monotonic()
+
+    def stop(self) -> None:
+        """Ask the loop to stop cleanly at its next tick (safe from a signal handler)."""
+        self.stop_event.set()
+
+    def _event(self, what: str) -> None:
+        self.summary.events.append((time.monotonic() - self._start, what))
+        self.log(what)
+
+    # -- setting up ----------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        """Wait for the autopilot, its telemetry and the camera; arm and take off if asked."""
+        c, link = self.cfg, self.link
+        link.wait_for("HEARTBEAT", c.heartbeat_wait_s,
+                      " (is the autopilot on this address, and sending?)")
+        hb = link.telemetry.get("HEARTBEAT")
+        if hb.autopilot != self.autopilot.mav_autopilot:
+            raise OrchardNavError(f"{link.url}: HEARTBEAT says autopilot {hb.autopilot}, not "
+                                  f"{self.autopilot.name} ({self.autopilot.mav_autopilot}); see --autopilot")
+        for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+            link.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / c.rate_hz)
+        for name in ("ATTITUDE", "LOCAL_POSITION_NED"):
+            link.wait_for(name, 3.0, " (the state the policy needs)")
+        self.camera.wait_first(c.camera_wait_s)
+        if c.arm:
+            result = link.command_wait(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            if result != mav.MAV_RESULT_ACCEPTED:
+                raise OrchardNavError(f"{link.url}: arming refused (MAV_RESULT {result})")
+            result = link.command_wait(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                                       math.nan)
+            if result != mav.MAV_RESULT_ACCEPTED:
+                raise OrchardNavError(f"{link.url}: take-off refused (MAV_RESULT {result})")
+            self._event("armed, took off")
+
+    # -- one tick ------------------------------------------------------------------------------
+
+    def _mode(self) -> tuple[str, bool]:
+        hb = self.link.telemetry.get("HEARTBEAT")
+        armed = bool(hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        return self.autopilot.mode_name(int(hb.custom_mode)), armed
+
+    def _state(self) -> np.ndarray:
+        att = self.link.telemetry.get("ATTITUDE")
+        pos = self.link.telemetry.get("LOCAL_POSITION_NED")
+        return F.policy_state(att.roll, att.pitch, att.yaw, att.yawspeed, (pos.vx, pos.vy, pos.vz), pos.z)
+
+    def _send(self, yaw_rate_flu: float, speed: float, z_hold: float) -> None:
+        att = self.link.telemetry.get("ATTITUDE")
+        pos = self.link.telemetry.get("LOCAL_POSITION_NED")
+        sp = self.autopilot.setpoint(float(att.yaw), speed, z_hold, float(pos.z), yaw_rate_flu)
+        t = self.link.target
+        self.link.mav.set_position_target_local_ned_send(
+            self.link.time_boot_ms(), t[0], t[1], sp.frame, sp.type_mask, 0.0, 0.0, sp.z,
+            sp.vx, sp.vy, sp.vz, 0.0, 0.0, 0.0, 0.0, sp.yaw_rate)
+        self.summary.setpoints.append((time.monotonic() - self._start, speed, sp.yaw_rate))
+
+    def run(self) -> OnboardSummary:
+        """Fly until stopped; returns the summary (the episode is ended whatever happens)."""
+        c, s, link = self.cfg, self.summary, self.link
+        period = 1.0 / c.rate_hz
+        self._start = start = time.monotonic()
+        next_t = start
+        verdict = Verdict(FLY)
+        last_who, last_mode = "", ""
+        z_hold: float | None = None if c.height is None else -c.height
+        streaming_since: float | None = None
+        engaged, flew = not c.engage, False
+        last_heartbeat_sent = -math.inf
+        last_frame_id = -1
+        command = 0.0
+        if self.recorder is not None:
+            self.recorder.begin_episode(self.meta or EpisodeMeta(source="mavlink"),
+                                        extra_columns=(AGENT_COMMAND,))
+        self.controller.reset()
+        try:
+            while True:
+                now = time.monotonic()
+                if self.stop_event.is_set():
+                    s.outcome = "stopped"
+                    break
+                if c.max_time_s is not None and now - start >= c.max_time_s:
+                    s.outcome = "time limit"
+                    break
+                link.poll()
+                if now - last_heartbeat_sent >= 1.0:
+                    link.mav.heartbeat_send(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                                            mav.MAV_STATE_ACTIVE)
+                    last_heartbeat_sent = now
+                latest = self.camera.latest()
+                frame_time = None if latest is None else latest[1]
+                v = self.watchdog.check(now, frame_time, link.telemetry.times.get("HEARTBEAT"))
+                tele_age = max(link.telemetry.age(name, now) for name in ("ATTITUDE", "LOCAL_POSITION_NED"))
+                if v.action == FLY and tele_age > c.telemetry_timeout_s:
+                    v = Verdict(HOLD, f"telemetry stale: {tele_age:.2f} s old "
+                                      f"(limit {c.telemetry_timeout_s:g} s)")
+                if v.action != verdict.action:
+                    self._event(f"watchdog: {v.action}" + (f" ({v.reason})" if v.reason else ""))
+                verdict = v
+                s.ticks += 1
+                if v.action == STOP:
+                    s.stop_ticks += 1
+                    next_t = self._sleep(next_t, period)
+                    continue
+                mode, armed = self._mode()
+                if mode != last_mode:
+                    self._event(f"mode {mode}" + (" (armed)" if armed else ""))
+                    last_mode = mode
+                flying = armed and (mode == self.autopilot.agent_mode or mode in self.autopilot.pilot_modes)
+                flew = flew or flying
+                if flew and not armed:
+                    s.outcome = "disarmed"
+                    break
+                state = self._state()
+                if z_hold is None and armed:
+                    z_hold = float(link.telemetry.get("LOCAL_POSITION_NED").z)
+                rc = link.telemetry.get("RC_CHANNELS")
+                rc_value = getattr(rc, f"chan{c.rc_channel}_raw", None) if (rc and c.rc_channel) else None
+                who = who_flies(mode, self.autopilot.agent_mode, rc_value,
+                                c.rc_threshold if c.rc_channel else None)
+                if flying and last_who and who != last_who:
+                    if who == PILOT:
+                        s.takeovers += 1
+                    else:
+                        s.handbacks += 1
+                    self._event(f"{who} flies")
+                if flying:
+                    last_who = who
+                new_frame = v.action == FLY and latest is not None and latest[2] != last_frame_id
+                if new_frame:
+                    t0 = time.perf_counter()
+                    command = float(self.controller.select_action({OBS_IMAGE: latest[0], OBS_STATE: state}))
+                    inference_s = time.perf_counter() - t0
+                    last_frame_id = latest[2]
+                    if not math.isfinite(command):
+                        raise OrchardNavError(f"the controller returned {command}, not a finite command")
+                    overrun = self.watchdog.check(now, frame_time, now, inference_s)
+                    if overrun.action == HOLD:
+                        v = overrun
+                        self._event(f"watchdog: hold ({v.reason})")
+                if z_hold is not None:
+                    if v.action == FLY:
+                        self._send(math.radians(MAX_YAW_RATE_DEG) * command, c.speed, z_hold)
+                    else:
+                        s.hold_ticks += 1
+                        self._send(0.0, 0.0, z_hold)
+                    if streaming_since is None:
+                        streaming_since = now
+                streamed = 0.0 if streaming_since is None else now - streaming_since
+                if not engaged and armed and streamed >= c.stream_s:
+                    params = self.autopilot.set_mode_params(self.autopilot.agent_mode)
+                    link.command(mav.MAV_CMD_DO_SET_MODE, *params)
+                    self._event(f"asked for {self.autopilot.agent_mode}")
+                    engaged = True
+                if flying:
+                    s.agent_ticks += who == AGENT
+                    s.pilot_ticks += who == PILOT
+                if self.recorder is not None and flying and new_frame and v.action == FLY:
+                    measured = -float(link.telemetry.get("ATTITUDE").yawspeed)  # FRD → FLU
+                    pcmd = pilot_command(measured) if who == PILOT else math.nan
+                    flown = command if who == AGENT else pcmd
+                    self.recorder.append(Tick(latest[1], latest[0], state, flown, who, pcmd),
+                                         extra={AGENT_COMMAND: command})
+                    s.recorded += 1
+                next_t = self._sleep(next_t, period)
+        finally:
+            self._finish()
+        return s
+
+    def _sleep(self, next_t: float, period: float) -> float:
+        next_t += period
+        delay = next_t - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        elif delay < -1.0:
+            next_t = time.monotonic()
+        return next_t
+
+    def _finish(self) -> None:
+        """Hand the vehicle back (hold mode) if the agent had it, and end the episode."""
+        s = self.summary
+        try:
+            if self.link.telemetry.get("HEARTBEAT") is not None:
+                mode, armed = self._mode()
+                if armed and mode == self.autopilot.agent_mode:
+                    self.link.command(mav.MAV_CMD_DO_SET_MODE,
+                                      *self.autopilot.set_mode_params(self.autopilot.hand_back_mode))
+                    self._event(f"handed back: asked for {self.autopilot.hand_back_mode}")
+        finally:
+            if self.recorder is not None and self.recorder.episode_id is not None:
+                self.recorder.end_episode(extra={"outcome": s.outcome or "error", "takeovers": s.takeovers,
+                                                 "handbacks": s.handbacks})
+
+
+def summary_dict(s: OnboardSummary) -> dict[str, Any]:
+    """The summary as JSON-ready numbers (events and setpoints left out)."""
+    return {k: getattr(s, k) for k in ("outcome", "ticks", "agent_ticks", "pilot_ticks", "hold_ticks",
+                                       "stop_ticks", "recorded", "takeovers", "handbacks")}
