@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from deploy_helpers import small_vae_run
 
 from orchardnav.config import to_dict
 from orchardnav.deploy.export import FP32_TOLERANCE, export_onnx, random_ticks
@@ -13,27 +14,7 @@ from orchardnav.keys import OBS_IMAGE, OBS_STATE
 from orchardnav.models.checkpoint import RunConfig, save_weights, write_run_config
 from orchardnav.models.dronet import DroNet, DroNetConfig, PretrainedDroNetConfig
 from orchardnav.models.onnx_runtime import OnnxController
-from orchardnav.models.policy import PolicyConfig
 from orchardnav.models.registry import load_controller
-from orchardnav.models.vae import VAEConfig
-from orchardnav.models.vae_controller import VAEController, VAEControllerConfig
-
-SMALL = VAEControllerConfig(
-    VAEConfig(image_size=32, latent_dim=8, channels=(4, 4, 8, 8, 8)),
-    PolicyConfig(latent_dim=8, hidden=(16, 16)),
-)
-
-
-def _vae_run(path):
-    path.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(0)
-    ctrl = VAEController(SMALL)
-    with torch.no_grad():  # a policy that is not ~0 everywhere, so differences would show
-        for p in ctrl.policy.parameters():
-            p.mul_(3.0)
-    save_weights(ctrl, path / "model.safetensors", "vae_controller")
-    write_run_config(path, RunConfig("vae_controller", to_dict(SMALL)))
-    return path
 
 
 def _dronet_run(path, cfg=None, name="dronet", frame_size=48):
@@ -47,7 +28,7 @@ def _dronet_run(path, cfg=None, name="dronet", frame_size=48):
 
 @pytest.fixture(scope="module")
 def vae_export(tmp_path_factory):
-    run = _vae_run(tmp_path_factory.mktemp("vae"))
+    run = small_vae_run(tmp_path_factory.mktemp("vae"))
     out = run.parent / "vae.onnx"
     return run, out, export_onnx(run, out, frame_hw=(48, 64))
 
@@ -70,7 +51,7 @@ def test_the_vae_controller_exports_as_one_graph_that_matches_torch(vae_export):
 
 
 def test_frames_at_the_networks_size_match_the_torch_controller_exactly(tmp_path):
-    run = _vae_run(tmp_path / "run")
+    run = small_vae_run(tmp_path / "run")
     report = export_onnx(run, tmp_path / "at32.onnx", frame_hw=(32, 32))
     assert report["check"]["max_abs_diff_controller"] <= FP32_TOLERANCE  # no resize, nothing rounds
 

@@ -32,6 +32,8 @@ def fly(
     arm: bool = typer.Option(False, help="Arm and take off first (the simulator; a pilot takes a real "
                              "drone off)."),
     max_time: float | None = typer.Option(None, help="Stop after this long, s (default: Ctrl-C)."),
+    iteration: int = typer.Option(0, help="Imitation iteration the recorded flight belongs to "
+                                  "(train policy --max-iteration selects by it)."),
     device: str = typer.Option("cpu", help="Where a torch controller runs: cpu, cuda, auto."),
 ) -> None:
     """Fly a trained controller over MAVLink: camera and telemetry in, yaw-rate setpoints out at
@@ -48,6 +50,8 @@ def fly(
     from orchardnav.train.trainer import resolve_device
 
     ap = get_autopilot(autopilot)
+    if iteration < 0:
+        raise OrchardNavError(f"--iteration must be ≥ 0, got {iteration}")
     mavlink_address(connect)
     cfg = OnboardConfig(speed=speed, height=height, engage=engage, arm=arm, rc_channel=rc_channel,
                         max_time_s=max_time)
@@ -66,7 +70,7 @@ def fly(
         if record is not None:
             recorder = Recorder(record)
             loop.recorder = recorder
-            loop.meta = EpisodeMeta(source="mavlink", controller=str(controller.name),
+            loop.meta = EpisodeMeta(source="mavlink", controller=str(controller.name), iteration=iteration,
                                     checkpoint=str(controller.resolve()),
                                     tags=(f"autopilot:{ap.name}",),
                                     config={"connect": connect, "camera": camera, "speed": speed,

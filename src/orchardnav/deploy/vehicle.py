@@ -149,6 +149,7 @@ class SimVehicle:
         self.intervals.update({STREAMS[n]: 1.0 for n in ("SYS_STATUS", "EXTENDED_SYS_STATE", "HEARTBEAT",
                                                           "HOME_POSITION")})
         self.intervals[STREAMS["GLOBAL_POSITION_INT"]] = 0.2
+        self._default_intervals = dict(self.intervals)
         self._sent: dict[int, float] = {}
         self.link = MavLink(url, source_system=1, source_component=1)
         self.camera = FrameServer(camera_out) if camera_out else None
@@ -262,8 +263,11 @@ class SimVehicle:
             msg_id, us = int(p[0]), p[1]
             if us < 0:
                 self.intervals[msg_id] = math.inf
-            elif us == 0:
-                self.intervals.pop(msg_id, None)
+            elif us == 0:  # the default rate
+                if msg_id in self._default_intervals:
+                    self.intervals[msg_id] = self._default_intervals[msg_id]
+                else:
+                    self.intervals.pop(msg_id, None)
             else:
                 self.intervals[msg_id] = us / 1e6
             return mav.MAV_RESULT_ACCEPTED
@@ -298,7 +302,7 @@ class SimVehicle:
             m.local_position_ned_send(boot_ms, x, y, z, vx, vy, vz)
         elif msg_id == STREAMS["ALTITUDE"]:
             h = float(d.pos[2])
-            m.altitude_send(int(1e3 * boot_ms), h, h, h, h, h, h)
+            m.altitude_send(int(1e3 * boot_ms), HOME[2] + h, HOME[2] + h, h, h, h, h)
         elif msg_id == STREAMS["RC_CHANNELS"]:
             ch = [1500] * 18
             ch[1] = int(1500 + 500 * s.pitch_stick)
@@ -328,7 +332,7 @@ class SimVehicle:
         elif msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                     | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
+                    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
             m.autopilot_version_send(caps, (1 << 24) | (15 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                      0, 0, 1)
         else:
@@ -359,7 +363,7 @@ class SimVehicle:
         yaw = float(d.rpy[2])
         mask = int(sp.type_mask)
         body = sp.coordinate_frame != mav.MAV_FRAME_LOCAL_NED
-        if not mask & 0b100:
+        if not body and not mask & 0b100:  # PX4 drops positions in the body frames
             s.hold_height = -float(sp.z)
         elif not mask & 0b100000:
             s.hold_height -= float(sp.vz) * self.cfg.ctrl_dt
@@ -370,7 +374,7 @@ class SimVehicle:
             else:
                 fwd, left = F.velocity_heading_frame((float(sp.vx), float(sp.vy)), yaw)
             s.hold_xy = (float(d.pos[0]), float(d.pos[1]))
-        elif not mask & 0b11:
+        elif not body and not mask & 0b11:
             e, n = float(sp.y), float(sp.x)
             s.hold_xy = (e, n)
             _, fwd, left, height = self._hold()
@@ -404,8 +408,9 @@ class SimVehicle:
             elif not wants and s.pilot_flying and \
                     self.request_mode("OFFBOARD", now) == mav.MAV_RESULT_ACCEPTED:
                 s.pilot_flying, s.handbacks = False, s.handbacks + 1
+        command = self.pilot.command(sim)  # every tick, as in simulated shared control
         if s.pilot_flying:
-            s.yaw_stick = self.pilot.command(sim)
+            s.yaw_stick = command
             s.pitch_stick = self.conditions.speed / self.params["MPC_VEL_MANUAL"]
         else:
             s.yaw_stick = s.pitch_stick = 0.0

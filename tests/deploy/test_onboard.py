@@ -1,0 +1,230 @@
+"""`orchardnav fly` against `sim serve`'s vehicle over loopback MAVLink, end to end and in real time.
+
+The vehicle runs in a thread of the test (so faults can be injected and its state read); `fly`
+runs as the command a user types, in its own process.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from deploy_helpers import small_vae_run
+from typer.testing import CliRunner
+
+from orchardnav.cli.main import app
+from orchardnav.data.reader import FlightDataset
+from orchardnav.deploy.vehicle import SimVehicle
+from orchardnav.errors import OrchardNavError
+from orchardnav.keys import AGENT, PILOT
+from orchardnav.pilot.shared_control import PilotConfig
+from orchardnav.sim.config import SimConfig
+from orchardnav.world.conditions import FlightConditions
+
+TICK = 1.0 / 30.0
+
+
+def _free_port(kind=socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Served:
+    """A `SimVehicle` serving in a thread, its log lines stamped with ``time.monotonic``.
+
+    The vehicle is made, flown and closed in that thread: its renderer's GL context is the thread's.
+    """
+
+    def __init__(self, conditions: FlightConditions, pilot: PilotConfig | None) -> None:
+        self.port, self.cam_port = _free_port(), _free_port(socket.SOCK_STREAM)
+        self.lines: list[tuple[float, str]] = []
+        self._stop = threading.Event()
+        ready = threading.Event()
+
+        def serve() -> None:
+            self.vehicle = SimVehicle(f"udpout:127.0.0.1:{self.port}", conditions,
+                                      SimConfig(image_width=48, image_height=48), pilot, seed=0,
+                                      camera_out=f"orchardnav://127.0.0.1:{self.cam_port}",
+                                      log=lambda line: self.lines.append((time.monotonic(), line)))
+            ready.set()
+            try:
+                self.vehicle.serve(self._stop.is_set)
+            finally:
+                self.vehicle.close()
+
+        self.thread = threading.Thread(target=serve, daemon=True)
+        self.thread.start()
+        assert ready.wait(30), "the vehicle did not start"
+
+    def fly(self, run, *extra: str) -> subprocess.Popen:
+        cmd = [sys.executable, "-m", "orchardnav.cli.main", "fly", "--connect", f"udpin://127.0.0.1:{self.port}",
+               "--camera", f"orchardnav://127.0.0.1:{self.cam_port}", "--controller", str(run), *extra]
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+
+    def wait(self, predicate, timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"{what} within {timeout_s} s; vehicle log: {self.lines[-15:]}")
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(10)
+
+
+@pytest.fixture()
+def run(tmp_path):
+    return small_vae_run(tmp_path / "controller")
+
+
+def _summary(output: str) -> dict:
+    lines = [ln for ln in output.splitlines() if ln.startswith("{")]
+    assert lines, output
+    return json.loads(lines[-1])
+
+
+def test_a_shared_control_flight_over_mavlink_is_recorded_and_trains_a_policy(run, tmp_path):
+    served = Served(FlightConditions(row_length=14.0), PilotConfig())
+    data = tmp_path / "flight"
+    try:
+        proc = served.fly(run, "--arm", "--record", str(data), "--max-time", "60")
+        out, _ = proc.communicate(timeout=90)
+    finally:
+        served.close()
+    assert proc.returncode == 0, out
+    summary = _summary(out)
+    v = served.vehicle.state
+    # the pilot took over and handed back over MAVLink (mode switches), and the loop saw both
+    assert v.takeovers >= 1 and v.handbacks >= 1, served.lines
+    assert summary["takeovers"] >= 1 and summary["handbacks"] >= 1, out
+    assert summary["outcome"] == "disarmed", out  # landed at the end of the row
+    assert served.vehicle.sim.data.qpos[0] > served.vehicle.sim.end_x
+
+    ds = FlightDataset(data)
+    (info,) = ds.episodes
+    ticks = ds.episode_ticks(info.id)
+    assert len(ticks) == summary["recorded"] > 100
+    assert set(ticks["controlled_by"]) == {AGENT, PILOT}
+    pilot = ticks[ticks["controlled_by"] == PILOT]
+    assert np.isfinite(pilot["pilot_command"]).all()
+    assert np.isfinite(ticks["agent_command"]).all()
+    assert ds.image(info.id, 0).shape == (48, 48, 3)
+    assert info.meta.source == "mavlink"
+
+    # the recorded flight is training data as it is
+    runner = CliRunner()
+    tiny = ["--device", "cpu", "--no-progress", "--epochs", "1", "--batch-size", "8"]
+    res = runner.invoke(app, ["train", "vae", "--data", str(data), "--out", str(tmp_path / "vae"), *tiny,
+                              "--image-size", "32", "--latent-dim", "8", "--max-steps-per-epoch", "2"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["train", "policy", "--vae", str(tmp_path / "vae"), "--data", str(data),
+                              "--out", str(tmp_path / "policy"), *tiny])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "policy" / "model.safetensors").exists()
+
+
+def test_watchdogs_and_stops_over_mavlink(run):
+    """Camera stall → hold within 100 ms; heartbeat gone → no setpoints; Ctrl-C → handed back;
+    fly killed → the vehicle holds within COM_OF_LOSS_T."""
+    served = Served(FlightConditions(row_length=30.0, speed=1.0), None)
+    v = served.vehicle
+    try:
+        proc = served.fly(run, "--arm", "--speed", "0")
+        served.wait(lambda: v.state.mode == "OFFBOARD", 20, "OFFBOARD")
+        time.sleep(0.5)
+
+        # camera stall: the first hold setpoint comes within 100 ms (+ a tick each way)
+        v.faults.camera_stalled = True
+        stalled = time.monotonic()
+        served.wait(lambda: any(t > stalled + 0.05 and vx == vy == yr == 0.0 for t, vx, vy, yr in
+                                list(v.setpoint_log)), 2, "a hold setpoint")
+        first_hold = min(t for t, vx, vy, yr in list(v.setpoint_log) if t > stalled and vx == vy == yr == 0.0)
+        assert first_hold - stalled <= 0.1 + 3 * TICK
+        v.faults.camera_stalled = False
+        served.wait(lambda: list(v.setpoint_log)[-1][3] != 0.0, 3, "steering again after the stall")
+
+        # heartbeat gone: setpoints stop within 1 s of the last one (sent ≤ 1 s before `gone`)
+        v.faults.heartbeat_stopped = True
+        gone = time.monotonic()
+        time.sleep(2.0)
+        last = list(v.setpoint_log)[-1][0]
+        assert last - gone <= 1.0 + 3 * TICK + 0.1
+        v.faults.heartbeat_stopped = False
+        served.wait(lambda: list(v.setpoint_log)[-1][0] > gone + 2.0, 5, "streaming again")
+        assert v.state.mode == "POSCTL"  # no setpoints for COM_OF_LOSS_T: PX4's fallback held it
+
+        # Ctrl-C: a clean stop that hands back (POSCTL before COM_OF_LOSS_T could do it)
+        v.request_mode("OFFBOARD", time.monotonic())
+        assert v.state.mode == "OFFBOARD"
+        time.sleep(1.5)  # a heartbeat tells fly so
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+        assert proc.returncode == 0, out
+        assert "handed back" in out and _summary(out)["outcome"] == "stopped"
+        assert v.state.mode == "POSCTL"
+        assert not any("Offboard lost" in line for t, line in served.lines if t > gone + 2.0)
+
+        # fly killed mid-row: the vehicle holds within COM_OF_LOSS_T
+        proc = served.fly(run, "--speed", "0")
+        served.wait(lambda: v.state.mode == "OFFBOARD", 20, "OFFBOARD again")
+        time.sleep(0.5)
+        proc.kill()
+        killed = time.monotonic()
+        proc.communicate(timeout=10)
+        served.wait(lambda: v.state.mode == "POSCTL", 3, "POSCTL after the kill")
+        lost = next(t for t, line in served.lines if t > killed and "Offboard lost" in line)
+        assert lost - killed <= v.params["COM_OF_LOSS_T"] + 3 * TICK
+        time.sleep(1.5)
+        speed = float(np.hypot(*v.sim.drone_state().vel_world[:2]))
+        assert speed < 0.2 and not math.isnan(speed)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        served.close()
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (["--connect", "localhost"], "is not one of"),
+    (["--camera", "/no/such/video.mp4"], "/no/such/video.mp4"),
+    (["--controller", "{tmp}"], "not a training run"),
+    (["--autopilot", "betaflight"], "unknown autopilot"),
+])
+def test_bad_input_is_one_line(run, tmp_path, args, match):
+    base = {"--connect": "udpin://127.0.0.1:1", "--camera": "orchardnav://127.0.0.1:1",
+            "--controller": str(run), "--autopilot": "px4"}
+    base[args[0]] = args[1].replace("{tmp}", str(tmp_path))
+    res = CliRunner().invoke(app, ["fly", *[x for kv in base.items() for x in kv]])
+    assert res.exit_code != 0
+    assert isinstance(res.exception, OrchardNavError) and match in str(res.exception), res.output
+
+
+def test_a_camera_that_never_delivers_and_an_onnx_file_of_another_size_are_refused(run, tmp_path):
+    from orchardnav.deploy.export import export_onnx
+
+    onnx = tmp_path / "vae-64.onnx"
+    export_onnx(run, onnx, frame_hw=(64, 64))
+    served = Served(FlightConditions(row_length=10.0), None)
+    try:
+        silent = f"orchardnav://127.0.0.1:{_free_port(socket.SOCK_STREAM)}"
+        cmd = [sys.executable, "-m", "orchardnav.cli.main", "fly", "--connect", f"udpin://127.0.0.1:{served.port}",
+               "--camera", silent, "--controller", str(run)]
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        assert res.returncode != 0 and "delivered no frame" in res.stderr.splitlines()[-1], res.stderr
+        proc = served.fly(onnx)  # the vehicle's camera is 48×48
+        out, _ = proc.communicate(timeout=60)
+        assert proc.returncode != 0 and "--frame-size" in out.splitlines()[-1], out
+    finally:
+        served.close()
