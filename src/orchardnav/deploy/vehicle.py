@@ -199,8 +199,7 @@ class SimVehicle:
     def _handle(self, msg: Any, now: float) -> None:
         name = msg.get_type()
         if name == "SET_POSITION_TARGET_LOCAL_NED":
-            if msg.coordinate_frame in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED,
-                                        mav.MAV_FRAME_BODY_OFFSET_NED):
+            if msg.coordinate_frame in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED):  # PX4's two
                 self.state.setpoint, self.state.setpoint_time = msg, now
                 self.setpoint_log.append((now, float(msg.vx), float(msg.vy), float(msg.yaw_rate)))
         elif name in ("COMMAND_LONG", "COMMAND_INT"):
