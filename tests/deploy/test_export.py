@@ -26,13 +26,6 @@ def _dronet_run(path, cfg=None, name="dronet", frame_size=48):
     return path
 
 
-@pytest.fixture(scope="module")
-def vae_export(tmp_path_factory):
-    run = small_vae_run(tmp_path_factory.mktemp("vae"))
-    out = run.parent / "vae.onnx"
-    return run, out, export_onnx(run, out, frame_hw=(48, 64))
-
-
 def test_the_vae_controller_exports_as_one_graph_that_matches_torch(vae_export):
     run, out, report = vae_export
     assert out.is_file() and report["model"] == "vae_controller" and report["frame_hw"] == [48, 64]

@@ -211,11 +211,8 @@ def test_bad_input_is_one_line(run, tmp_path, args, match):
     assert isinstance(res.exception, OrchardNavError) and match in str(res.exception), res.output
 
 
-def test_a_camera_that_never_delivers_and_an_onnx_file_of_another_size_are_refused(run, tmp_path):
-    from orchardnav.deploy.export import export_onnx
-
-    onnx = tmp_path / "vae-64.onnx"
-    export_onnx(run, onnx, frame_hw=(64, 64))
+def test_a_camera_that_never_delivers_and_an_onnx_file_of_another_size_are_refused(run, vae_export):
+    _, onnx, _ = vae_export  # for 48×64 frames
     served = Served(FlightConditions(row_length=10.0), None)
     try:
         silent = f"orchardnav://127.0.0.1:{_free_port(socket.SOCK_STREAM)}"
