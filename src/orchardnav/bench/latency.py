@@ -23,20 +23,25 @@ from orchardnav.deploy.latency import backend_latency
 from orchardnav.errors import OrchardNavError
 from orchardnav.models.checkpoint import RunConfig, save_weights, write_run_config
 from orchardnav.models.dronet import DroNet, DroNetConfig
-from orchardnav.models.ross2013 import Ross2013Model
+from orchardnav.models.features import Ross2013FeatureConfig
+from orchardnav.models.ross2013 import Ross2013Config, Ross2013Model
 from orchardnav.models.vae_controller import VAEController, VAEControllerConfig
 
 PAPER_MS = {"vae": 2.85, "dronet": 2.43, "ross2013": 34.10}
 """The paper's mean processing times per frame, ms (Jetson Xavier NX, TensorRT)."""
-CONTROLLERS = ("vae", "dronet", "ross2013")
+CONTROLLERS = ("vae", "dronet", "ross2013", "ross2013_flow")
+"""``ross2013_flow``: the baseline with the optical flow the paper's feature set has, which the
+project's ross2013 leaves out (`Ross2013FeatureConfig.flow`): the paper's slow baseline."""
 
 
 def paper_sized_runs(root: Path) -> dict[str, Path]:
-    """Run folders of the three controllers at the paper's sizes, fresh weights (seed 0)."""
+    """Run folders of the controllers (`CONTROLLERS`) at the paper's sizes, fresh weights (seed 0)."""
     torch.manual_seed(0)
+    flow = Ross2013Config(features=Ross2013FeatureConfig(flow=True))
     made = {"vae": ("vae_controller", VAEController(VAEControllerConfig()), VAEControllerConfig(), {}),
             "dronet": ("dronet", DroNet(DroNetConfig()).eval(), DroNetConfig(), {"frame_size": 128}),
-            "ross2013": ("ross2013", Ross2013Model(), Ross2013Model().cfg, {})}
+            "ross2013": ("ross2013", Ross2013Model(), Ross2013Model().cfg, {}),
+            "ross2013_flow": ("ross2013", Ross2013Model(flow), flow, {})}
     runs = {}
     for key, (name, model, cfg, extra) in made.items():
         run = root / key
@@ -64,7 +69,7 @@ def bench_latency(
 
     ``orderings``: each controller's best median over backends and threads, ms; whether the VAE
     controller's is within the paper's 2.85 ms; each other controller's over the VAE's (the
-    paper: ross2013 ≈ 12×, DroNet ≈ 0.85×)."""
+    paper: ross2013 ≈ 12×, DroNet ≈ 0.85×; ross2013_flow is the paper's feature set)."""
     unknown = set(runs or {}) - set(CONTROLLERS)
     if unknown:
         raise OrchardNavError(f"unknown controllers {sorted(unknown)}; expected some of {list(CONTROLLERS)}")
