@@ -163,7 +163,8 @@ def test_bench_latency_times_every_backend(tiny_workdir) -> None:
 def test_every_command_has_help() -> None:
     for args in (["world", "make"], ["world", "map"], ["sim", "expert"], ["eval", "fly"], ["eval", "plots"],
                  ["eval", "seeds"], ["eval", "ttest"], ["dagger"], ["demo"], ["reproduce"], ["bench", "sim"],
-                 ["bench", "data"], ["bench", "train"], ["bench", "latency"], ["export"]):
+                 ["bench", "data"], ["bench", "train"], ["bench", "latency"], ["export"], ["fly"],
+                 ["sim", "serve"]):
         assert "Usage" in invoke(*args, "--help"), args
 
 
