@@ -10,10 +10,10 @@ demo: setup
 	$(VENV)/bin/orchardnav demo
 
 test: setup lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto
 
 test-slow: setup
-	$(PY) -m pytest -q -m slow
+	$(PY) -m pytest -q -n auto -m slow
 
 lint: setup
 	$(VENV)/bin/ruff check src tests
