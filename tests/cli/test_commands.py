@@ -178,6 +178,20 @@ def test_dagger_paper_policy_flag_fits_one_mlp(tmp_path) -> None:
     assert saved.policy.model.ensemble == 1 and saved.policy.trainer.patience == 5
 
 
+def test_dagger_and_reproduce_take_a_pilot_variant(tmp_path) -> None:
+    from orchardnav.config import load_yaml
+    from orchardnav.imitation import DaggerProfile
+
+    invoke("dagger", "--workdir", str(tmp_path / "w"), "--profile", "tiny", "--pilot", "late",
+           "--iterations", "0", "--workers", "1", "--no-progress")
+    saved = load_yaml(DaggerProfile, tmp_path / "w" / "profile.yaml")
+    assert tuple(saved.pilot.intervention.reaction_delay) == (0.9, 0.25)
+    res = runner.invoke(app, ["reproduce", "--workdir", str(tmp_path / "r"), "--profile", "tiny",
+                              "--pilot", "sleepy"])
+    assert res.exit_code != 0 and "unknown pilot 'sleepy'" in str(res.exception)
+    assert not (tmp_path / "r").exists()
+
+
 def test_dagger_camera_flag_sets_camera_vae_and_beta(tmp_path) -> None:
     from orchardnav.config import load_yaml
     from orchardnav.imitation import DaggerProfile, tiny_profile

@@ -7,6 +7,7 @@ conditions are flags generated from `imitation.DaggerProfile` (``--iterations``,
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +69,10 @@ def chosen_profile(kw: dict[str, Any], values: dict[str, Any], style: FlagStyle)
     from orchardnav.imitation.profile import get_profile, paper_policy, with_camera
 
     base = get_profile(kw["profile"])
+    if kw.get("pilot", "default") != "default":
+        from orchardnav.pilot.models import pilot_model
+
+        base = dataclasses.replace(base, pilot=pilot_model(kw["pilot"], base.pilot))
     if kw["camera"] is not None:
         base = with_camera(base, kw["camera"])
     if kw["paper_policy"]:
@@ -84,6 +89,9 @@ _WORKERS = param("workers", int | None, typer.Option(
 CAMERA = param("camera", int | None, typer.Option(
     None, "--camera", help="Camera and VAE input side, px, a multiple of 32 (β scaled by the pixel "
                            "count); default: the profile's (quick: 96; 64 before docs/learning.md)."))
+PILOT = param("pilot", str, typer.Option(
+    "default", help="The simulated pilot: default, late (reacts 0.9 s after a danger, not 0.35 s) or "
+                    "inconsistent (thresholds drift over a sitting); docs/dagger.md."))
 PAPER_POLICY = param("paper_policy", bool, typer.Option(
     False, "--paper-policy", help="Fit the policy as the paper: one MLP, early stopping on held-out "
                                   "episodes (the quick profile fits five on every episode; "
@@ -100,6 +108,7 @@ dagger = command_with_flags(
         _WORKERS,
         CAMERA,
         PAPER_POLICY,
+        PILOT,
         param("progress", bool, typer.Option(True, help="Progress bars (on a terminal).")),
     ],
     _dagger,

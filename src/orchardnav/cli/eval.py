@@ -14,7 +14,7 @@ from typing import Any
 
 import typer
 
-from orchardnav.cli.dagger import CAMERA, PAPER_POLICY, PROFILE_STYLE, chosen_profile
+from orchardnav.cli.dagger import CAMERA, PAPER_POLICY, PILOT, PROFILE_STYLE, chosen_profile
 from orchardnav.cli.flags import FlagStyle, build_config, command_with_configs, command_with_flags, param
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.evaluate import EVAL_ROWS, evaluate
@@ -93,6 +93,7 @@ app.command("seeds")(command_with_flags(
         param("workers", int | None, typer.Option(None, help="Roll-out processes (default: the cores).")),
         CAMERA,
         PAPER_POLICY,
+        PILOT,
         param("progress", bool, typer.Option(True, help="Progress bars (on a terminal).")),
     ],
     _seeds,

@@ -9,6 +9,7 @@ event and the pilot's sticks carry noise, so it is not a perfect oracle. Seeded.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -43,6 +44,12 @@ class InterventionConfig:
     """Standard deviation of the pilot's stick noise (normalised command)."""
     noise_time_constant: float = 0.5
     """Correlation time of the stick noise, s."""
+    threshold_drift: float = 0.0
+    """An inconsistent pilot: every threshold is scaled by ``exp(d)``, ``d`` a slow random walk
+    (Ornstein–Uhlenbeck) of this stationary standard deviation, drawn afresh for each flight
+    (> 1: warier, takes over sooner; < 1: laxer). 0: a consistent pilot."""
+    drift_time_constant: float = 60.0
+    """Correlation time of that drift, s: a sitting's mood, not a tick's."""
 
     def __post_init__(self) -> None:
         if self.ttc_safe < self.ttc_takeover or self.side_safe < self.side_takeover:
@@ -51,6 +58,15 @@ class InterventionConfig:
             raise ValueError("heading_safe must not exceed heading_takeover")
         if min(self.reaction_delay) < 0 or min(self.handback_delay) < 0 or self.command_noise < 0:
             raise ValueError(f"delays and noise must be ≥ 0, got {self}")
+        if self.threshold_drift < 0 or self.drift_time_constant <= 0:
+            raise ValueError(f"threshold_drift must be ≥ 0 and drift_time_constant > 0, got {self}")
+
+    def scaled(self, factor: float) -> InterventionConfig:
+        """These settings with every threshold (take-over and safe) times ``factor`` > 0."""
+        return dataclasses.replace(
+            self, ttc_takeover=self.ttc_takeover * factor, side_takeover=self.side_takeover * factor,
+            heading_takeover=self.heading_takeover * factor, ttc_safe=self.ttc_safe * factor,
+            side_safe=self.side_safe * factor, heading_safe=self.heading_safe * factor)
 
 
 RULE_OBSTACLE = "obstacle_ahead"
@@ -107,6 +123,11 @@ class WatchingPilot:
         self.cfg = cfg
         self.rng = rng
         self.ctrl_dt = ctrl_dt
+        # the drift draws from a generator of its own, so a consistent pilot's stream is unchanged
+        self._drift_rng = (np.random.default_rng(rng.bit_generator.seed_seq.spawn(1)[0])
+                           if cfg.threshold_drift > 0 else None)
+        self.drift = 0.0
+        """Log of the current threshold factor (`InterventionConfig.threshold_drift`)."""
         self.reset()
 
     def _draw(self, mean_std: tuple[float, float]) -> int:
@@ -120,16 +141,33 @@ class WatchingPilot:
         self._timer = 0
         self._delay = self._draw(self.cfg.reaction_delay)
         self.noise = 0.0
+        if self._drift_rng is not None:
+            self.drift = self.cfg.threshold_drift * float(self._drift_rng.normal())
+
+    def thresholds(self) -> InterventionConfig:
+        """The thresholds in force this tick (drifted for an inconsistent pilot)."""
+        if self._drift_rng is None:
+            return self.cfg
+        return self.cfg.scaled(math.exp(self.drift))
+
+    def _advance_drift(self) -> None:
+        if self._drift_rng is None:
+            return
+        a = math.exp(-self.ctrl_dt / self.cfg.drift_time_constant)
+        kick = self.cfg.threshold_drift * math.sqrt(1 - a * a) * float(self._drift_rng.normal())
+        self.drift = a * self.drift + kick
 
     def update(self, row: RowState, speed: float) -> bool:
         """Watch one tick; returns True while the pilot is in control."""
+        self._advance_drift()
+        cfg = self.thresholds()
         if not self.in_control:
-            self._timer = self._timer + 1 if is_unsafe(row, speed, self.cfg) else 0
+            self._timer = self._timer + 1 if is_unsafe(row, speed, cfg) else 0
             if self._timer >= self._delay:
                 self.in_control, self._timer = True, 0
                 self._delay = self._draw(self.cfg.handback_delay)
         else:
-            self._timer = self._timer + 1 if is_safe(row, speed, self.cfg) else 0
+            self._timer = self._timer + 1 if is_safe(row, speed, cfg) else 0
             if self._timer >= self._delay:
                 self.in_control, self._timer = False, 0
                 self._delay = self._draw(self.cfg.reaction_delay)

@@ -277,7 +277,7 @@ def fly(
         if agent is not None and pilot is not None:
             was = pilot_flying
             if not was:  # the pilot takes over on a tick the rules hold; keep the last ones that did
-                reasons = unsafe_reasons(row_state(info), speed, pilot.cfg.intervention) or reasons
+                reasons = unsafe_reasons(row_state(info), speed, pilot.watch.thresholds()) or reasons
             pilot_flying = pilot.wants_control(info, speed)
             if pilot_flying and not was:
                 interventions += 1
