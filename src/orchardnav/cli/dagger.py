@@ -70,9 +70,9 @@ def chosen_profile(kw: dict[str, Any], values: dict[str, Any], style: FlagStyle)
 
     base = get_profile(kw["profile"])
     if kw.get("pilot", "default") != "default":
-        from orchardnav.pilot.models import pilot_model
+        from orchardnav.eval.pilot_fit import pilot_config
 
-        base = dataclasses.replace(base, pilot=pilot_model(kw["pilot"], base.pilot))
+        base = dataclasses.replace(base, pilot=pilot_config(kw["pilot"], base.pilot))
     if kw["camera"] is not None:
         base = with_camera(base, kw["camera"])
     if kw["paper_policy"]:
@@ -90,8 +90,9 @@ CAMERA = param("camera", int | None, typer.Option(
     None, "--camera", help="Camera and VAE input side, px, a multiple of 32 (β scaled by the pixel "
                            "count); default: the profile's (quick: 96; 64 before docs/learning.md)."))
 PILOT = param("pilot", str, typer.Option(
-    "default", help="The simulated pilot: default, late (reacts 0.9 s after a danger, not 0.35 s) or "
-                    "inconsistent (thresholds drift over a sitting); docs/dagger.md."))
+    "default", help="The simulated pilot: default, late (reacts 0.9 s after a danger, not 0.35 s), "
+                    "inconsistent (thresholds drift over a sitting) or fitted:DATASET (fitted to a "
+                    "person's recorded sitting); docs/dagger.md."))
 PAPER_POLICY = param("paper_policy", bool, typer.Option(
     False, "--paper-policy", help="Fit the policy as the paper: one MLP, early stopping on held-out "
                                   "episodes (the quick profile fits five on every episode; "

@@ -25,8 +25,8 @@ def reproduce(
         "", help="DroNet's Keras model_weights.h5 for dronet-pretrained "
                   "(default: $ORCHARDNAV_DRONET_WEIGHTS)."),
     workers: int | None = typer.Option(None, help="Roll-out processes (default: the number of cores)."),
-    pilot: str = typer.Option("default", help="The simulated pilot: default, late or inconsistent "
-                                              "(docs/dagger.md)."),
+    pilot: str = typer.Option("default", help="The simulated pilot: default, late, inconsistent or "
+                                              "fitted:DATASET (docs/dagger.md)."),
     progress: bool = typer.Option(True, help="Progress bars (on a terminal)."),
 ) -> None:
     """Reproduce the paper's evaluation: every controller's loop on the same flight plan, then the
@@ -41,10 +41,10 @@ def reproduce(
     if seed is not None:
         chosen = dataclasses.replace(chosen, loop=dataclasses.replace(chosen.loop, seed=seed))
     if pilot != "default":
-        from orchardnav.pilot.models import pilot_model
+        from orchardnav.eval.pilot_fit import pilot_config
 
         chosen = dataclasses.replace(chosen, loop=dataclasses.replace(
-            chosen.loop, pilot=pilot_model(pilot, chosen.loop.pilot)))
+            chosen.loop, pilot=pilot_config(pilot, chosen.loop.pilot)))
     if seeds < 1:
         raise OrchardNavError(f"--seeds must be ≥ 1, got {seeds}")
     doc = run_reproduce(workdir, chosen, seeds=seeds, workers=workers, progress=progress)

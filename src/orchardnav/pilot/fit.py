@@ -75,12 +75,9 @@ def _masks(flight: Mapping[str, np.ndarray], speed: float,
 
 def _run_lengths(mask: np.ndarray) -> np.ndarray:
     """Per tick, how many ticks in a row up to and including it ``mask`` held (0 where it does not)."""
-    out = np.zeros(len(mask), int)
-    run = 0
-    for i, m in enumerate(mask):
-        run = run + 1 if m else 0
-        out[i] = run
-    return out
+    idx = np.arange(1, len(mask) + 1)
+    last_false = np.maximum.accumulate(np.where(mask, 0, idx))
+    return idx - last_false
 
 
 def _stretches(pilot: np.ndarray, who: str) -> list[tuple[int, int, bool]]:
@@ -122,19 +119,20 @@ def fit_watching_pilot(flights: Sequence[Mapping[str, np.ndarray]], speed: float
         if not set(np.unique(who)) <= {AGENT, PILOT}:
             raise OrchardNavError(f"flight {i}: controlled_by must be {AGENT!r} or {PILOT!r}")
         prepared.append((f, who == PILOT))
-    n_takeovers = sum(end for _, p in prepared for _, _, end in _stretches(p, AGENT))
+    agent_stretches = [_stretches(p, AGENT) for _, p in prepared]
+    n_takeovers = sum(end for stretches in agent_stretches for _, _, end in stretches)
     if n_takeovers == 0:
         raise OrchardNavError("the sitting has no take-over: there is nothing to fit a watching pilot to")
 
     best: tuple[float, float, float] | None = None
     for scale in SCALES:
         cfg = base.scaled(float(scale))
-        runs = [(_run_lengths(_masks(f, speed, cfg)[0]), p) for f, p in prepared]
+        runs = [_run_lengths(_masks(f, speed, cfg)[0]) for f, _ in prepared]
         for delay in DELAYS_S:
             need = max(1, int(np.ceil(delay / dt - 1e-9)))
             costs = []
-            for unsafe_run, pilot in runs:
-                for start, end, took_over in _stretches(pilot, AGENT):
+            for unsafe_run, stretches in zip(runs, agent_stretches, strict=True):
+                for start, end, took_over in stretches:
                     last = end + 1 if took_over else end  # the take-over tick counts as seen
                     hits = np.flatnonzero(unsafe_run[start:last] >= need)
                     if took_over:
