@@ -113,3 +113,73 @@ app.command("serve")(command_with_configs(
     "The simulator as a PX4 vehicle over MAVLink, in real time: telemetry, commands, offboard "
     "setpoints, the simulated pilot's take-overs by mode switch, the camera stream.",
 ))
+
+
+def _fly(kw: dict[str, Any], values: dict[str, dict[str, Any]]) -> None:
+    from orchardnav.models.checkpoint import read_run_config
+    from orchardnav.models.onnx_runtime import is_onnx_file
+    from orchardnav.models.registry import load_controller, model_entry
+    from orchardnav.pilot.human import GamepadMap
+    from orchardnav.teleop.devices import default_map_path
+    from orchardnav.teleop.session import PILOT_KINDS, fly_session
+
+    pilot = kw["pilot"]
+    if pilot not in PILOT_KINDS:
+        raise OrchardNavError(f"--pilot: one of {', '.join(PILOT_KINDS)}, got {pilot!r}")
+    if (kw["calibrate"] or kw["map"] is not None) and pilot != "gamepad":
+        flag = "--calibrate" if kw["calibrate"] else "--map"
+        raise OrchardNavError(f"{flag}: for a gamepad; add --pilot gamepad")
+    if kw["flights"] < 0:
+        raise OrchardNavError(f"--flights: must be ≥ 0 (0: until Esc), got {kw['flights']}")
+    conditions = build_config(FlightConditions, None, values["conditions"], FlightConditions(), SERVE_STYLE)
+    sim = build_config(SimConfig, None, values["sim"], style=CAMERA_STYLE)
+    map_path = kw["map"] if kw["map"] is not None else default_map_path()
+    gamepad_map = None
+    if pilot == "gamepad" and not kw["calibrate"]:
+        if kw["map"] is None and not map_path.exists():
+            gamepad_map = GamepadMap()
+            typer.echo(f"no gamepad map at {map_path}: the defaults (yaw axis {gamepad_map.yaw_axis}, "
+                       f"inverted; take-over button {gamepad_map.takeover_button}); --calibrate makes one")
+        else:
+            gamepad_map = GamepadMap.load(map_path)
+    controller = name = checkpoint = None
+    run = kw["controller"]
+    if run is not None:
+        if not run.exists():
+            raise OrchardNavError(f"--controller {run}: no such run folder or .onnx file")
+        try:
+            controller = load_controller(run)
+            name = run.stem if is_onnx_file(run) else model_entry(read_run_config(run).model).controller
+        except OrchardNavError as exc:
+            raise OrchardNavError(f"--controller: {exc}") from None
+        checkpoint = str(run.resolve())
+    summaries = fly_session(conditions, sim, pilot, controller, name, checkpoint, record=kw["record"],
+                            gamepad_map=gamepad_map, calibrate_to=map_path if kw["calibrate"] else None,
+                            seed=kw["seed"], flights=kw["flights"], log=typer.echo)
+    typer.echo(json.dumps({"flights": summaries}))
+    if kw["record"] is not None:
+        typer.echo(f"recorded {len(summaries)} episodes into {kw['record']}")
+
+
+app.command("fly")(command_with_configs(
+    {"conditions": (FlightConditions, SERVE_STYLE), "sim": (SimConfig, CAMERA_STYLE)},
+    [
+        param("pilot", str, typer.Option("keyboard", help="Who flies besides the policy: keyboard or gamepad "
+                                         "(a person), or sim (the simulated pilot, to watch).")),
+        param("controller", Path | None, typer.Option(None, help="A trained controller's run folder (or "
+                                                       ".onnx file): it flies until the pilot takes over. "
+                                                       "None: the pilot flies the whole row.")),
+        param("record", Path | None, typer.Option(None, help="Dataset folder every tick is recorded into "
+                                                   "(created or appended to; one episode a row).")),
+        param("map", Path | None, typer.Option(None, help="The gamepad's axis/button map (YAML; default "
+                                                "~/.config/orchardnav/gamepad.yaml).")),
+        param("calibrate", bool, typer.Option(False, help="Calibrate the gamepad first (yaw stick to both "
+                                              "ends, the buttons) and write its map.")),
+        param("seed", int, typer.Option(0, help="Seeds the first row (start offset, gusts) and the simulated "
+                                        "pilot; each next row takes the next seed.")),
+        param("flights", int, typer.Option(0, help="Rows to fly; 0: until Esc.")),
+    ],
+    _fly,
+    "Fly the drone yourself in a window at 30 Hz: front camera, map, yaw command, who is flying. With "
+    "--controller the policy flies and SPACE (or the gamepad's button) takes over and hands back.",
+))
