@@ -115,6 +115,18 @@ def test_a_scripted_takeover_and_handback_label_the_recording(keyboard_recording
     assert (ds.parent / "window.png").stat().st_size > 10_000
 
 
+def test_a_sitting_carries_the_row_geometry_a_watching_pilot_is_fitted_to(keyboard_recording):
+    from orchardnav.eval.pilot_fit import fit_pilot_to_dataset
+    from orchardnav.pilot.fit import ROW_COLUMNS
+
+    ds, _ = keyboard_recording
+    data = FlightDataset(ds)
+    df = data.episode_ticks(data.episodes[0].id)
+    assert set(ROW_COLUMNS) <= set(df.columns) and np.isfinite(df["left_margin"]).all()
+    fit = fit_pilot_to_dataset(ds)  # one take-over, so the fit is a coarse one, but it runs
+    assert fit.takeovers == 1 and fit.threshold_scale > 0
+
+
 @pytest.mark.parametrize("key, sign", [(pg.K_LEFT, +1), (pg.K_d, -1)], ids=["left-arrow", "d"])
 def test_a_held_key_ramps_the_yaw_and_the_drone_turns_that_way(win, env, tmp_path, key, sign):
     yaws = []

@@ -4,7 +4,9 @@ Each row is one flight of the `sim.OrchardRowEnv` at its control rate (30 Hz) an
 ``--record``, one episode of a flight dataset labelled as the simulated pilot's are
 (`pilot.shared_control.fly`): ``controlled_by`` says who flew each tick, ``command`` what flew,
 ``pilot_command`` the pilot's command (a person's: only while they fly; NaN while the policy
-does), plus the column ``reaction_s`` (`REACTION_S`).
+does), plus the column ``reaction_s`` (`REACTION_S`) and the row geometry the simulated pilot's
+rules read (`pilot.fit.ROW_COLUMNS`), so that a watching pilot can be fitted to the sitting
+(``--pilot fitted:DATASET``).
 
 Real time: sim ticks are kept on the wall clock's schedule (`TickClock`), never slowed to suit
 the drawing. A tick always steps the simulator (camera, physics, the policy): the recording and
@@ -33,6 +35,7 @@ from orchardnav.data.recorder import Recorder
 from orchardnav.data.schema import EpisodeMeta
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, OBS_IMAGE, OBS_STATE, PILOT
+from orchardnav.pilot.fit import ROW_COLUMNS
 from orchardnav.pilot.human import GamepadMap, HumanPilot, PilotInput
 from orchardnav.pilot.shared_control import PilotConfig, SimulatedPilot
 from orchardnav.sim.config import SimConfig
@@ -229,7 +232,8 @@ def fly_row(
     clock = TickClock(env.sim_config.ctrl_dt, realtime)
     episode = None
     if recorder is not None:
-        episode = recorder.begin_episode(meta, extra_columns=(REACTION_S,))  # type: ignore[arg-type]
+        columns = (REACTION_S, *ROW_COLUMNS)
+        episode = recorder.begin_episode(meta, extra_columns=columns)  # type: ignore[arg-type]
     x_start = furthest = float(info["progress"])
     flying = controller is None
     command, stick = 0.0, math.nan
@@ -309,7 +313,8 @@ def fly_row(
             raise OrchardNavError(f"the controller returned a non-finite command {command}")
         if recorder is not None:
             recorder.append(Tick(t, obs[OBS_IMAGE], obs[OBS_STATE], command, PILOT if flying else AGENT,
-                                 pilot_cmd), extra={REACTION_S: reaction})
+                                 pilot_cmd),
+                            extra={REACTION_S: reaction, **{c: float(info[c]) for c in ROW_COLUMNS}})
         if ticks % TRAIL_EVERY == 0:
             trail.append((float(sim.data.qpos[0]), float(sim.data.qpos[1]), flying))
         ticks += 1
