@@ -14,6 +14,7 @@ from typing import Any
 import typer
 
 from orchardnav.cli.flags import FlagStyle, build_config, command_with_flags, param
+from orchardnav.errors import OrchardNavError
 from orchardnav.imitation.profile import PROFILES, DaggerProfile
 from orchardnav.models.registry import CONTROLLERS
 
@@ -69,7 +70,7 @@ def chosen_profile(kw: dict[str, Any], values: dict[str, Any], style: FlagStyle)
     from orchardnav.imitation.profile import get_profile, paper_policy, with_camera
 
     base = get_profile(kw["profile"])
-    if kw.get("pilot", "default") != "default":
+    if kw.get("pilot", "default") != "default" and not kw["pilot"].startswith("human"):
         from orchardnav.eval.pilot_fit import pilot_config
 
         base = dataclasses.replace(base, pilot=pilot_config(kw["pilot"], base.pilot))
@@ -81,7 +82,44 @@ def chosen_profile(kw: dict[str, Any], values: dict[str, Any], style: FlagStyle)
 
 
 def _dagger(kw: dict[str, Any], values: dict[str, Any]) -> None:
-    run(kw["workdir"], chosen_profile(kw, values, PROFILE_STYLE), kw["workers"], kw["progress"])
+    from orchardnav.imitation.human import check_pilot
+
+    profile = chosen_profile(kw, values, PROFILE_STYLE)
+    if kw["pilot"].startswith("human"):
+        run_with_person(kw["workdir"], profile, kw["pilot"], kw["progress"])
+        return
+    check_pilot(kw["workdir"], "simulated")
+    run(kw["workdir"], profile, kw["workers"], kw["progress"])
+
+
+def run_with_person(workdir: Path, profile: DaggerProfile, pilot: str, progress: bool) -> None:
+    """The loop with a person at the sticks, in the window (`imitation.human`); Esc ends the sitting."""
+    from orchardnav.imitation.human import HUMAN_KINDS, ROWS_FILE, PersonFlier, SittingEnded, check_pilot
+    from orchardnav.imitation.loop import run_dagger
+    from orchardnav.teleop.session import make_reader
+    from orchardnav.teleop.window import Window
+
+    kind = pilot.partition(":")[2] or "keyboard"
+    if pilot not in ("human", *(f"human:{k}" for k in HUMAN_KINDS)):
+        raise OrchardNavError(f"--pilot {pilot!r}: a person is human (keyboard) or human:gamepad")
+    check_pilot(workdir, f"human:{kind}")
+    window = Window(f"orchardnav dagger: {Path(workdir).name}")
+    reader = None
+    try:
+        reader = make_reader(kind, profile.sim.ctrl_dt)
+        flier = PersonFlier(window, reader, log=typer.echo, rows_file=Path(workdir) / ROWS_FILE)
+        try:
+            summary = run_dagger(workdir, profile, workers=1, progress=progress, flier=flier)
+        except SittingEnded as cut:
+            typer.echo(f"sitting ended during flight {cut}: it is flown again next time; "
+                       f"rerun the same command to go on")
+            return
+    finally:
+        if reader is not None:
+            reader.close()
+        window.close()
+    typer.echo(_table(summary))
+    typer.echo(f"results: {Path(workdir).resolve()} (summary.json, {ROWS_FILE}: the take-overs per row)")
 
 
 _WORKERS = param("workers", int | None, typer.Option(
@@ -92,7 +130,8 @@ CAMERA = param("camera", int | None, typer.Option(
 PILOT = param("pilot", str, typer.Option(
     "default", help="The simulated pilot: default, late (reacts 0.9 s after a danger, not 0.35 s), "
                     "inconsistent (thresholds drift over a sitting) or fitted:DATASET (fitted to a "
-                    "person's recorded sitting); docs/dagger.md."))
+                    "person's recorded sitting); or a person in a window: human (keyboard) or "
+                    "human:gamepad (dagger only); docs/dagger.md, docs/teleop.md."))
 PAPER_POLICY = param("paper_policy", bool, typer.Option(
     False, "--paper-policy", help="Fit the policy as the paper: one MLP, early stopping on held-out "
                                   "episodes (the quick profile fits five on every episode; "

@@ -74,6 +74,8 @@ app.command("fly")(command_with_configs(
 def _seeds(kw: dict[str, Any], values: dict[str, Any]) -> None:
     from orchardnav.imitation.seeds import SEEDS_FILE, format_table, run_seeds
 
+    if kw["pilot"].startswith("human"):
+        raise OrchardNavError("--pilot human: a person flies one loop, in a window (orchardnav dagger)")
     profile = chosen_profile(kw, values, SWEEP_STYLE)
     table = run_seeds(kw["workdir"], profile, ints(kw["seeds"], "--seeds"), kw["workers"], kw["progress"])
     typer.echo(format_table(table))

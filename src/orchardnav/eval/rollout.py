@@ -21,7 +21,7 @@ import os
 import shutil
 import signal
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -175,8 +175,28 @@ def fly_alone(env, agent, seed: int, options: dict[str, Any], on_tick=None) -> F
     return fly(env, agent, None, seed, options, on_tick)
 
 
-def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResult:
-    """Fly one flight in this process, record it, and write its result files."""
+Flier = Callable[[FlightSpec, "RolloutConfig", Any, Any, "Recorder | None", "EpisodeMeta | None"],
+                 FlightLog]
+"""Flies one flight: ``(spec, cfg, env, agent, recorder, meta) -> FlightLog``. With a recorder it
+begins the flight's episode (``meta``) and records every tick; `fly_spec` ends it if it is open."""
+
+
+def simulated_flier(spec: FlightSpec, cfg: RolloutConfig, env: Any, agent: Any, rec: Recorder | None,
+                    meta: EpisodeMeta | None) -> FlightLog:
+    """The flight with the simulated pilot (`pilot.shared_control.fly`), or the agent alone."""
+    on_tick = None
+    if rec is not None:
+        rec.begin_episode(meta)  # type: ignore[arg-type]
+        on_tick = rec.append
+    if spec.mode == "alone":
+        return fly_alone(env, agent, spec.seed, spec.reset_options(), on_tick)
+    pilot = SimulatedPilot(cfg.pilot, seed=spec.seed, ctrl_dt=cfg.sim.ctrl_dt)
+    return fly(env, agent if spec.mode == "shared" else None, pilot, spec.seed, spec.reset_options(), on_tick)
+
+
+def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path,
+             flier: Flier = simulated_flier) -> FlightResult:
+    """Fly one flight in this process (``flier``: who flies it), record it, and write its result files."""
 
     out_dir = Path(out_dir)
     done = load_result(out_dir, spec.key)
@@ -187,25 +207,18 @@ def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResul
     shard = out_dir / "shards" / spec.key
     if shard.exists():
         shutil.rmtree(shard)  # a flight cut by a kill: fly it again from the start
-    rec = None
-    on_tick = None
+    rec = meta = None
     if cfg.record:
         shard.parent.mkdir(parents=True, exist_ok=True)
         rec = Recorder(shard, codec=cfg.codec, fsync_interval_s=None)
-        rec.begin_episode(EpisodeMeta.simulated(
+        meta = EpisodeMeta.simulated(
             spec.conditions, controller="expert" if agent is None else spec.controller_name,
             checkpoint=spec_doc(spec, out_dir)["controller"], seed=spec.seed, iteration=spec.iteration,
             tags=(*spec.tags, f"flight:{spec.key}"), config=spec_doc(spec, out_dir),
-        ))
-        on_tick = rec.append
+        )
 
     try:
-        if spec.mode == "alone":
-            flight = fly_alone(env, agent, spec.seed, spec.reset_options(), on_tick)
-        else:
-            pilot = SimulatedPilot(cfg.pilot, seed=spec.seed, ctrl_dt=cfg.sim.ctrl_dt)
-            flight = fly(env, agent if spec.mode == "shared" else None, pilot, spec.seed,
-                         spec.reset_options(), on_tick)
+        flight = flier(spec, cfg, env, agent, rec, meta)
         # Failures are judged on the agent's ticks only: a demonstration has none.
         judged = flight.pilot if spec.mode != "demonstrate" else np.ones(flight.ticks, bool)
         metrics = flight_metrics(flight.xy_world[:, 0], judged, flight.outcome, flight.distance)
@@ -213,7 +226,7 @@ def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path) -> FlightResul
             metrics.update(intervention_rate=None, interventions=0, interventions_per_100m=None)
         takeovers, frames = takeover_record(flight)
         metrics.update(time_s=flight.time, row=flight.row, takeovers=takeovers)
-        if rec is not None:
+        if rec is not None and rec.episode_id is not None:
             rec.end_episode(extra={k: metrics[k] for k in ("outcome", "distance_m", "interventions")})
     finally:
         if rec is not None:
@@ -374,6 +387,7 @@ def run_flights(
     workers: int | None = None,
     progress: bool = True,
     desc: str = "flights",
+    flier: Flier | None = None,
 ) -> list[FlightResult]:
     """Fly ``specs`` (resuming: finished flights are read back, not flown) in ``workers`` processes.
 
@@ -383,6 +397,8 @@ def run_flights(
         out_dir: where ``flights/`` and ``shards/`` go.
         workers: processes (default: the number of cores); 1 flies in this process.
         progress: a tqdm bar over the flights.
+        flier: who flies each flight (`Flier`), in this process one after the other (a person at
+            the sticks); None: the simulated pilot, in ``workers`` processes.
 
     Returns:
         The results in the order of ``specs``.
@@ -409,10 +425,10 @@ def run_flights(
             results[s.key] = done
     bar = progress_bar(total=len(specs), initial=len(results), desc=desc, disable=not progress, leave=False)
     try:
-        if todo and (workers == 1 or len(todo) == 1):
+        if todo and (workers == 1 or len(todo) == 1 or flier is not None):
             with one_torch_thread():  # as in a worker: the same numbers whoever flies it
                 for s in todo:
-                    results[s.key] = fly_spec(s, cfg, out_dir)
+                    results[s.key] = fly_spec(s, cfg, out_dir, flier or simulated_flier)
                     _done(results[s.key], bar)
         elif todo:
             # An executor, not multiprocessing.Pool: a Pool whose worker is killed replaces it and

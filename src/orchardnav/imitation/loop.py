@@ -38,7 +38,7 @@ from orchardnav.config import load_yaml, save_yaml, to_dict
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.metrics import alone_metrics, command_histogram, pooled_metrics
 from orchardnav.eval.plots import command_histograms, flight_map, intervention_boxplot
-from orchardnav.eval.rollout import FlightResult, check_workers
+from orchardnav.eval.rollout import Flier, FlightResult, check_workers
 from orchardnav.imitation.plan import EVAL_DIR, FINAL, iteration_dir
 from orchardnav.imitation.profile import DaggerProfile
 from orchardnav.imitation.steps import aggregate, evaluate_policy, fit, label, roll_out
@@ -50,6 +50,8 @@ log = logging.getLogger(__name__)
 
 PROFILE_FILE = "profile.yaml"
 SUMMARY_FILE = "summary.json"
+PILOT_FILE = "pilot.json"
+"""``W/pilot.json``: ``{"pilot": "human:keyboard"}`` in a workdir a person flies (`imitation.human`)."""
 
 
 # -- metrics and pictures ------------------------------------------------------------------------
@@ -134,9 +136,9 @@ def holds_profile(workdir: Path, profile: Any, what: str = "an imitation-loop wo
                 f"same settings to continue it, or pick another --workdir"
             )
         return True
-    # A fresh workdir may hold its writer's lock, and the profile's temporary file when a kill
-    # cut the profile's first save.
-    if any(p.name not in (LOCK_NAME, f"{PROFILE_FILE}.tmp") for p in workdir.iterdir()):
+    # A fresh workdir may hold its writer's lock, the profile's temporary file when a kill cut
+    # the profile's first save, and the mark of a person's workdir.
+    if any(p.name not in (LOCK_NAME, f"{PROFILE_FILE}.tmp", PILOT_FILE) for p in workdir.iterdir()):
         raise OrchardNavError(f"{workdir}: not empty and not {what}")
     return False
 
@@ -147,8 +149,12 @@ def run_dagger(
     workers: int | None = None,
     progress: bool = True,
     stop_after: int | None = None,
+    flier: Flier | None = None,
 ) -> dict[str, Any]:
     """Run (or continue) the imitation loop in ``workdir``; returns the summary.
+
+    ``flier``: who flies the pilot's and the watched flights (a person: `imitation.human`);
+    None: the simulated pilot.
 
     One process writes a workdir at a time (`FolderLock`): a second run on a workdir being
     written is refused, naming the writer's PID, and changes nothing. A workdir that already
@@ -179,18 +185,19 @@ def run_dagger(
             raise
         if finished:  # another process finished it meanwhile
             return json.loads((workdir / SUMMARY_FILE).read_text())
-        return _run_dagger(workdir, profile, workers, progress, stop_after)
+        return _run_dagger(workdir, profile, workers, progress, stop_after, flier)
 
 
 def _run_dagger(
-    workdir: Path, profile: DaggerProfile, workers: int | None, progress: bool, stop_after: int | None
+    workdir: Path, profile: DaggerProfile, workers: int | None, progress: bool, stop_after: int | None,
+    flier: Flier | None = None,
 ) -> dict[str, Any]:
     """`run_dagger` once the workdir is locked and checked."""
     policy: Path | None = None
     last = profile.iterations if stop_after is None else min(stop_after, profile.iterations)
     bar = progress_bar(range(last + 1), desc="iterations", disable=not progress)
     for k in bar:
-        policy = run_iteration(workdir, profile, k, policy, workers, progress)
+        policy = run_iteration(workdir, profile, k, policy, workers, progress, flier)
         rate = json.loads((iteration_dir(workdir, k) / "metrics.json").read_text()).get(
             "rollouts", {}).get("intervention_rate")
         if rate is not None:
@@ -201,7 +208,7 @@ def _run_dagger(
     if profile.eval_flights_per_row:
         here = iteration_dir(workdir, FINAL)
         if not (here / "metrics.json").exists():
-            results = roll_out(profile, FINAL, workdir, policy, workers, progress)
+            results = roll_out(profile, FINAL, workdir, policy, workers, progress, flier)
             draw_maps(results, here / "maps")
             doc = iteration_metrics(results)
             doc["iteration"] = FINAL
@@ -214,7 +221,8 @@ def _run_dagger(
 
 
 def run_iteration(
-    workdir: Path, profile: DaggerProfile, k: int, policy: Path | None, workers: int | None, progress: bool
+    workdir: Path, profile: DaggerProfile, k: int, policy: Path | None, workers: int | None, progress: bool,
+    flier: Flier | None = None,
 ) -> Path:
     """Iteration ``k`` in a locked, checked workdir (each step skipped when its marker file
     exists): fly with ``policy`` (None at iteration 0), label, aggregate, fit, and with
@@ -222,7 +230,7 @@ def run_iteration(
     here = iteration_dir(workdir, k)
     metrics_path = here / "metrics.json"
     if not metrics_path.exists():
-        results = roll_out(profile, k, workdir, policy, workers, progress)
+        results = roll_out(profile, k, workdir, policy, workers, progress, flier)
         counts = label(results)
         draw_maps(results, here / "maps")
         agg = here / "aggregate.json"
@@ -238,7 +246,7 @@ def run_iteration(
         write_json(metrics_path, doc)
     fitted = resolved_path(json.loads((here / "fit.json").read_text())["policy"], workdir)
     if profile.eval_flights and not (here / EVAL_DIR / "metrics.json").exists():
-        results = evaluate_policy(profile, k, workdir, fitted, workers, progress)
+        results = evaluate_policy(profile, k, workdir, fitted, workers, progress, flier)
         draw_maps(results, here / EVAL_DIR / "maps")
         write_json(here / EVAL_DIR / "metrics.json",
                    {"iteration": k, "policy": stored_path(fitted, workdir), **eval_metrics(results)})

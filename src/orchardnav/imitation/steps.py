@@ -21,7 +21,7 @@ from orchardnav.data.reader import FlightDataset
 from orchardnav.data.recorder import Recorder
 from orchardnav.data.staging import add_episodes
 from orchardnav.errors import OrchardNavError
-from orchardnav.eval.rollout import FlightResult, RolloutConfig, run_flights
+from orchardnav.eval.rollout import Flier, FlightResult, RolloutConfig, run_flights
 from orchardnav.imitation.plan import EVAL_DIR, FINAL, VAE_ONLY_TAG, eval_specs, flight_specs, iteration_dir
 from orchardnav.imitation.profile import DaggerProfile
 from orchardnav.models.checkpoint import CONFIG_FILE, RESUME_FILE, WEIGHTS_FILE
@@ -45,17 +45,20 @@ def roll_out(
     controller_run: Path | None = None,
     workers: int | None = None,
     progress: bool = True,
+    flier: Flier | None = None,
 ) -> list[FlightResult]:
     """Fly one iteration's flights (resuming finished ones) into ``W/iter_K/``.
 
     Iteration 0 is the pilot's; later iterations (and ``"final"``) fly ``controller_run``.
+    ``flier``: who flies them (a person, `imitation.human`); None: the simulated pilot.
     """
     if iteration != 0 and controller_run is None:
         raise OrchardNavError(f"iteration {iteration}: the agent's roll-outs need a controller run")
     specs = flight_specs(profile, iteration, controller_run)
     record = iteration != FINAL
     return run_flights(specs, rollout_config(profile, record), iteration_dir(Path(workdir), iteration),
-                       workers=workers, progress=progress, desc=f"iteration {iteration} flights")
+                       workers=workers, progress=progress, desc=f"iteration {iteration} flights",
+                       flier=flier)
 
 
 def evaluate_policy(
@@ -65,13 +68,14 @@ def evaluate_policy(
     policy_run: Path,
     workers: int | None = None,
     progress: bool = True,
+    flier: Flier | None = None,
 ) -> list[FlightResult]:
     """Fly the evaluation flights of the policy fitted at ``iteration`` (`plan.eval_specs`) into
     ``W/iter_K/eval/``, resuming finished ones; not recorded, not aggregated."""
     specs = eval_specs(profile, iteration, policy_run)
     return run_flights(specs, rollout_config(profile, record=False),
                        iteration_dir(Path(workdir), iteration) / EVAL_DIR, workers=workers,
-                       progress=progress, desc=f"policy {iteration} evaluation flights")
+                       progress=progress, desc=f"policy {iteration} evaluation flights", flier=flier)
 
 
 def label(results: list[FlightResult]) -> dict[str, int]:

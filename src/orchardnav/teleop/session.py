@@ -37,7 +37,8 @@ from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, OBS_IMAGE, OBS_STATE, PILOT
 from orchardnav.pilot.fit import ROW_COLUMNS
 from orchardnav.pilot.human import GamepadMap, HumanPilot, PilotInput
-from orchardnav.pilot.shared_control import PilotConfig, SimulatedPilot
+from orchardnav.pilot.intervention import RULE_COLLISION, InterventionConfig, unsafe_reasons
+from orchardnav.pilot.shared_control import FlightLog, PilotConfig, SimulatedPilot, Takeover, row_state
 from orchardnav.sim.config import SimConfig
 from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.teleop.devices import (
@@ -215,7 +216,9 @@ def fly_row(
         ``row``, ``outcome`` (``complete``, ``collision``, ``timeout``, ``restarted``, ``quit``,
         ``stopped``), ``distance_m``, ``time_s`` (flight time), ``ticks``, ``pilot_ticks``,
         ``takeovers``, ``reactions_s``, ``reaction_mean_s``, ``realtime_factor`` (whole flight;
-        None unpaced), ``frames``, ``paused_frames``, ``episode`` (its id, or None).
+        None unpaced), ``frames``, ``paused_frames``, ``episode`` (its id, or None), and ``log``:
+        the flight as a `pilot.shared_control.FlightLog` (per-tick track, who flew, commands, each
+        take-over with the rules that held then and its frame), as a simulated flight gives it.
     """
     human = pilot if isinstance(pilot, HumanPilot) else None
     if human is not None and human.shared != (controller is not None):
@@ -240,6 +243,10 @@ def fly_row(
     takeovers_sim = 0
     ticks = pilot_ticks = frames = paused_frames = 0
     trail: list[tuple[float, float, bool]] = []
+    xy: list[tuple[float, float]] = []
+    flown_by: list[bool] = []
+    flown: list[float] = []
+    failures: list[Takeover] = []
     paused, outcome = False, ""
     alerts: list[str] = []
     last_draw = -math.inf
@@ -317,6 +324,13 @@ def fly_row(
                             extra={REACTION_S: reaction, **{c: float(info[c]) for c in ROW_COLUMNS}})
         if ticks % TRAIL_EVERY == 0:
             trail.append((float(sim.data.qpos[0]), float(sim.data.qpos[1]), flying))
+        if controller is not None and flying and flown_by and not flown_by[-1]:  # a take-over
+            reasons = unsafe_reasons(row_state(info), sim.speed, InterventionConfig())
+            failures.append(Takeover(ticks, float(info["progress"]) - x_start, reasons,
+                                     np.array(obs[OBS_IMAGE], copy=True)))
+        xy.append((float(sim.data.qpos[0]), float(sim.data.qpos[1])))
+        flown_by.append(flying)
+        flown.append(command)
         ticks += 1
         pilot_ticks += int(flying)
         obs, _, terminated, truncated, info = env.step(np.array([command], dtype=np.float32))
@@ -332,6 +346,9 @@ def fly_row(
             draw()
         clock.wait()
     realtime_factor = clock.overall
+    if outcome == "collision" and controller is not None and flown_by and not flown_by[-1]:
+        failures.append(Takeover(len(flown_by) - 1, furthest - x_start, (RULE_COLLISION,),
+                                 np.array(obs[OBS_IMAGE], copy=True)))  # the agent flew into it
     takeovers = human.takeovers if human is not None else takeovers_sim
     mean_reaction = human.mean_reaction_s if human is not None else None
     distance = furthest - x_start
@@ -342,6 +359,9 @@ def fly_row(
         "reaction_mean_s": None if mean_reaction is None else round(mean_reaction, 3),
         "realtime_factor": None if realtime_factor is None else round(realtime_factor, 3),
         "frames": frames, "paused_frames": paused_frames, "episode": episode,
+        "log": FlightLog(np.array(xy, np.float64).reshape(-1, 2), np.array(flown_by, bool),
+                         np.array(flown, np.float64), outcome, distance, float(info["time"]), len(failures),
+                         int(info["row"]), [t.x_m for t in failures], failures),
     }
     if recorder is not None:
         recorder.end_episode(extra={k: summary[k] for k in ("outcome", "distance_m", "time_s", "takeovers",
@@ -458,6 +478,7 @@ def fly_session(
                 )
             summary = fly_row(env, window, reader, pilot, controller, seed=seed + k, recorder=recorder,
                               meta=meta)
+            summary.pop("log")  # the per-tick flight stays in the recording
             summaries.append(summary)
             log(summary_line(summary))
             k += 1
