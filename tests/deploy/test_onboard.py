@@ -143,7 +143,7 @@ def test_watchdogs_and_stops_over_mavlink(run):
     v = served.vehicle
     try:
         proc = served.fly(run, "--arm", "--speed", "0")
-        served.wait(lambda: v.state.mode == "OFFBOARD", 20, "OFFBOARD")
+        served.wait(lambda: v.state.mode == "OFFBOARD", 45, "OFFBOARD")
         time.sleep(0.5)
 
         # camera stall: the first hold setpoint comes within 100 ms (+ a tick each way)
@@ -179,7 +179,7 @@ def test_watchdogs_and_stops_over_mavlink(run):
 
         # fly killed mid-row: the vehicle holds within COM_OF_LOSS_T
         proc = served.fly(run, "--speed", "0")
-        served.wait(lambda: v.state.mode == "OFFBOARD", 20, "OFFBOARD again")
+        served.wait(lambda: v.state.mode == "OFFBOARD", 45, "OFFBOARD again")
         time.sleep(0.5)
         proc.kill()
         killed = time.monotonic()

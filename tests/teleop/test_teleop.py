@@ -353,8 +353,21 @@ def test_without_pygame_the_error_says_how_to_install_it(monkeypatch):
         devices.require_pygame()
 
 
+def test_no_display_is_refused_before_sdl_starts(monkeypatch):
+    monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if not sys.platform.startswith("linux"):
+        pytest.skip("a window system is always there off Linux")
+    pg.display.quit()
+    with pytest.raises(OrchardNavError, match="neither DISPLAY nor WAYLAND_DISPLAY.*SDL_VIDEODRIVER=dummy"):
+        window.open_display()
+    assert not pg.display.get_init()  # SDL's EGL fallback never started (the camera's EGL lives on)
+
+
 def test_no_display_says_how_to_run_headless(monkeypatch):
     monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)  # SDL fell back to a window-less driver
+    monkeypatch.setenv("DISPLAY", ":99")
     monkeypatch.setattr(pg.display, "init", lambda: None)
     monkeypatch.setattr(pg.display, "get_driver", lambda: "offscreen")
     monkeypatch.setattr(pg.display, "quit", lambda: None)
@@ -372,7 +385,7 @@ def test_sdl_falling_back_to_no_window_is_refused_in_one_line():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
     lines = res.stderr.strip().splitlines()  # SDL's own complaints (e.g. libwayland's) held back
     assert res.returncode == 1 and len(lines) == 1, res.stderr
-    assert lines[0].startswith("no display: SDL found no window system")
+    assert lines[0].startswith("no display: ")
     assert "SDL_VIDEODRIVER=dummy" in lines[0]
 
 

@@ -26,6 +26,9 @@ from pymavlink import mavutil  # noqa: E402
 
 from orchardnav.errors import OrchardNavError  # noqa: E402
 
+if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # pymavlink was imported before this module
+    os.environ["MAVLINK20"] = "1"
+    mavutil.set_dialect(mavutil.current_dialect)
 mav = mavutil.mavlink
 
 ADDRESS_FORMS = ("udpin:HOST:PORT", "udpout:HOST:PORT", "tcp:HOST:PORT", "tcpin:HOST:PORT",

@@ -61,6 +61,11 @@ def open_display(size: tuple[int, int] = SIZE, title: str = "orchardnav") -> Any
     asked = os.environ.get("SDL_VIDEODRIVER")
     headless = ("to run without a window (nothing shown; the flight and --record run as usual, "
                 "e.g. with --pilot sim), set SDL_VIDEODRIVER=dummy")
+    if (not asked and sys.platform.startswith("linux")
+            and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))):
+        # Refused before SDL starts: its fallback, the offscreen driver, would initialise EGL and
+        # terminate it on quitting, and with it the EGL display the simulator's camera renders on.
+        raise OrchardNavError(f"no display: neither DISPLAY nor WAYLAND_DISPLAY is set; {headless}")
     with _held_stderr() as held:  # the drivers SDL tries print their own complaints
         try:
             pg.display.init()
