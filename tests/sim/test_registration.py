@@ -121,3 +121,18 @@ def test_configure_on_a_given_environ_leaves_the_process_choice():
 def test_probe_answers_without_raising():
     result = gl.probe_egl()
     assert result is None or isinstance(result, str)
+
+
+def test_probing_egl_leaves_the_renderers_of_this_process_rendering():
+    from orchardnav.sim.config import SimConfig
+    from orchardnav.sim.env import OrchardRowEnv
+
+    env = OrchardRowEnv(SimConfig(image_width=32, image_height=32), row_length=6.0)
+    try:
+        env.reset(seed=0)
+        gl.probe_egl()
+        env.close()
+        env.reset(seed=0)  # a new camera on the same EGL display
+        assert env.render() is None and env._last_image.shape == (32, 32, 3)
+    finally:
+        env.close()

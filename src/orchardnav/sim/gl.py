@@ -44,7 +44,11 @@ class GLChoice:
 
 
 def probe_egl() -> str | None:
-    """Try to initialise an EGL device display, as MuJoCo's EGL backend will; terminate it again.
+    """Try to initialise an EGL device display, as MuJoCo's EGL backend will.
+
+    The display is left initialised: EGL does not count initialisations, so terminating it would
+    also end a display MuJoCo's renderers already use in this process (the same device, the same
+    handle), and their next frame would fail.
 
     Plain ctypes, no PyOpenGL or MuJoCo import: tens of milliseconds.
 
@@ -77,8 +81,6 @@ def probe_egl() -> str | None:
         int_p = ctypes.POINTER(ctypes.c_int)
         egl.eglInitialize.restype = ctypes.c_uint
         egl.eglInitialize.argtypes = [ctypes.c_void_p, int_p, int_p]
-        egl.eglTerminate.restype = ctypes.c_uint
-        egl.eglTerminate.argtypes = [ctypes.c_void_p]
 
         devices = (ctypes.c_void_p * _MAX_DEVICES)()
         count = ctypes.c_int(0)
@@ -90,7 +92,6 @@ def probe_egl() -> str | None:
                 continue
             major, minor = ctypes.c_int(), ctypes.c_int()
             if egl.eglInitialize(display, ctypes.byref(major), ctypes.byref(minor)):
-                egl.eglTerminate(display)
                 return None
         return f"eglInitialize failed on all {count.value} EGL device(s)"
     except (AttributeError, OSError, TypeError) as e:
