@@ -347,7 +347,7 @@ def fly_row(
         clock.wait()
     realtime_factor = clock.overall
     if outcome == "collision" and controller is not None and flown_by and not flown_by[-1]:
-        failures.append(Takeover(len(flown_by) - 1, furthest - x_start, (RULE_COLLISION,),
+        failures.append(Takeover(len(flown_by) - 1, float(info["progress"]) - x_start, (RULE_COLLISION,),
                                  np.array(obs[OBS_IMAGE], copy=True)))  # the agent flew into it
     takeovers = human.takeovers if human is not None else takeovers_sim
     mean_reaction = human.mean_reaction_s if human is not None else None
@@ -360,7 +360,7 @@ def fly_row(
         "realtime_factor": None if realtime_factor is None else round(realtime_factor, 3),
         "frames": frames, "paused_frames": paused_frames, "episode": episode,
         "log": FlightLog(np.array(xy, np.float64).reshape(-1, 2), np.array(flown_by, bool),
-                         np.array(flown, np.float64), outcome, distance, float(info["time"]), len(failures),
+                         np.array(flown, np.float64), outcome, distance, float(info["time"]), takeovers,
                          int(info["row"]), [t.x_m for t in failures], failures),
     }
     if recorder is not None:
