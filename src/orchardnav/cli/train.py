@@ -7,12 +7,17 @@ flag and a config key never disagree: every scalar field is a flag (``trainer.ba
 ``--augment-flip-p``); tuples (layer sizes) are set with ``--config FILE.yaml``, which flags
 then override. The baselines' sub-commands and their help come from the model registry's
 table (`orchardnav.models.registry.BASELINES`).
+
+``train vae`` and ``train baseline dronet`` also run under torchrun, data-parallel
+(``torchrun --nproc-per-node N -m orchardnav train vae …``; ``--batch-size`` is per rank); rank 0
+alone logs progress and prints the result.
 """
 
 from __future__ import annotations
 
 import functools
 import inspect
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +33,7 @@ from orchardnav.train import (
     train_policy,
     train_vae,
 )
+from orchardnav.train.distributed import is_main_process, refuse_torchrun
 
 app = typer.Typer(help="Fit the VAE, the latent policy and the baselines.", no_args_is_help=True)
 
@@ -57,6 +63,8 @@ def _command(cls: type, fixed: list[inspect.Parameter], run: Any, doc: str) -> A
     """A typer command with ``fixed`` parameters, then one option per config flag."""
 
     def call(kwargs: dict[str, Any], values: dict[str, Any]) -> None:
+        if not is_main_process():  # one torchrun rank of several: rank 0 tells the story
+            logging.getLogger("orchardnav").setLevel(logging.WARNING)
         config_file = kwargs.pop("config")
         base = None
         if kwargs["resume"] and config_file is None:
@@ -89,13 +97,20 @@ def _episodes(text: str | None) -> list[int] | None:
         raise OrchardNavError(f"--episodes: expected ids like 0,3,4, got {text!r}") from exc
 
 
+def _echo(text: str) -> None:
+    """Print on rank 0 only (every process when there is no torchrun)."""
+    if is_main_process():
+        typer.echo(text)
+
+
 def _run_vae(cfg: Any, kw: dict[str, Any]) -> None:
     out = train_vae(kw["data"], kw["out"], cfg, episodes=_episodes(kw["episodes"]),
                     resume=kw["resume"])
-    typer.echo(f"VAE run: {out}")
+    _echo(f"VAE run: {out}")
 
 
 def _run_policy(cfg: Any, kw: dict[str, Any]) -> None:
+    refuse_torchrun("train policy")
     out = train_policy(kw["vae"], kw["data"], kw["out"], cfg, max_iteration=kw["max_iteration"],
                        episodes=_episodes(kw["episodes"]), resume=kw["resume"])
     typer.echo(f"policy run: {out}  (load with orchardnav.train.load_controller)")
@@ -104,13 +119,15 @@ def _run_policy(cfg: Any, kw: dict[str, Any]) -> None:
 def _run_baseline(name: str, cfg: Any, kw: dict[str, Any]) -> None:
     out = train_baseline(name, kw["data"], kw["out"], cfg, max_iteration=kw["max_iteration"],
                          episodes=_episodes(kw["episodes"]), resume=kw["resume"])
-    typer.echo(f"{name} run: {out}  (load with orchardnav.train.load_controller)")
+    _echo(f"{name} run: {out}  (load with orchardnav.train.load_controller)")
 
 
 def _register() -> None:
     app.command("vae")(_command(
         VAETrainConfig, [_DATA, _OUT, _RESUME, _CONFIG, _EPISODES], _run_vae,
-        "Fit the VAE on every frame of --data (paper defaults: β = 3, Adam 5e-5, batch 128).",
+        "Fit the VAE on every frame of --data (paper defaults: β = 3, Adam 5e-5, batch 128). "
+        "Data-parallel under torchrun: torchrun --nproc-per-node N -m orchardnav train vae …, "
+        "--batch-size per rank.",
     ))
     vae = _p("vae", Path, typer.Option(..., "--vae", help="A `train vae` run folder."))
     max_it = _p("max_iteration", int | None, typer.Option(

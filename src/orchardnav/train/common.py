@@ -37,7 +37,7 @@ from orchardnav.paths import make_folder
 
 log = logging.getLogger(__name__)
 
-HARDWARE_FIELDS = ("device", "amp", "channels_last", "num_workers", "progress")
+HARDWARE_FIELDS = ("device", "amp", "channels_last", "num_workers", "progress", "dist_backend")
 """TrainerConfig fields a resumed run may change (it may resume on another machine)."""
 ALL = "all"
 """``controlled_by`` value that takes every tick, whoever flew it."""

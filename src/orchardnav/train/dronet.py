@@ -9,6 +9,9 @@
 * ``dronet-pretrained`` (`PretrainedDroNetTrainConfig`): the original DroNet Keras weights
   (the user's HDF5 file) converted into the ResNet-8; saved as is, or fine-tuned like
   ``dronet`` with ``finetune``.
+
+Under torchrun (``torchrun --nproc-per-node N -m orchardnav train baseline dronet …``) a fit
+trains data-parallel on N ranks (`orchardnav.train.distributed`); converting alone does not.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ from orchardnav.train.common import (
     split,
     start_run,
 )
+from orchardnav.train.distributed import refuse_torchrun, session
 from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask
 
 log = logging.getLogger(__name__)
@@ -103,6 +107,7 @@ class DroNetTask(TrainTask):
     """DroNet's hooks: uint8 frames → augmented → `DroNet.prepare` → MSE to the command."""
 
     convolutional = True
+    data_parallel = True
 
     def __init__(self, model: DroNet, cfg: DroNetTrainConfig, name: str) -> None:
         self.model = model
@@ -121,7 +126,7 @@ class DroNetTask(TrainTask):
         return ImageBatch(self.model.prepare(x), command)
 
     def losses(self, batch: ImageBatch, train: bool, rng: torch.Generator) -> dict:
-        steer = self.model(batch.image).steering.float()  # (B,)
+        steer = self.net(batch.image).steering.float()  # (B,)
         pred = self.cfg.steering.sign * self.cfg.steering.gain * steer  # unclipped: gradients
         mse = F.mse_loss(pred, batch.command)
         return {"loss": mse, "mse": mse}
@@ -156,6 +161,8 @@ def train_dronet(
     Returns:
         ``out_dir``; ``load_controller(out_dir)`` flies the weights with the lowest
         validation loss (the converted weights when not fine-tuned).
+
+    Under torchrun every rank calls it, as `orchardnav.train.vae.train_vae`'s ranks do.
     """
 
     cfg = cfg or DroNetTrainConfig()
@@ -180,6 +187,7 @@ def train_dronet(
     parent = str(Path(cfg.weights).resolve()) if pretrained else ""
 
     if pretrained and not cfg.finetune:
+        refuse_torchrun(f"{name} without --finetune (converting the Keras weights)")
         model = load_keras_dronet(cfg.weights, cfg.model)
         prov = start_run(out_dir, run_cfg, cfg, Provenance(parent=parent), resume=False)
         save_weights(model, out_dir / WEIGHTS_FILE, name)
@@ -190,35 +198,41 @@ def train_dronet(
     if data is None:
         raise OrchardNavError(f"{name}: training needs a dataset (--data)")
     ds = open_dataset(data)
-    if resume:
-        prov = start_run(out_dir, run_cfg, cfg, Provenance(), resume=True)
-        train_ids, val_ids = list(prov.train_episodes), list(prov.val_episodes)
-        max_iteration = prov.max_iteration
-    else:
-        train_ids, val_ids = split(ds, tcfg.val_fraction, tcfg.seed, episodes, cfg.controlled_by,
-                                   cfg.label, max_iteration)
-        prov = Provenance(
-            dataset=str(Path(ds.root).resolve()),
-            train_episodes=tuple(train_ids),
-            val_episodes=tuple(val_ids),
-            parent=parent,
-            max_iteration=max_iteration,
-        )
-        prov = start_run(out_dir, run_cfg, cfg, prov, resume=False)
-    sel = (cfg.controlled_by, cfg.label, cfg.frame_size, max_iteration, cache_dir, tcfg.progress)
-    train_demos = load_demonstrations(ds, train_ids, *sel)
-    if len(train_demos) == 0:
-        raise OrchardNavError(
-            f"{ds.root}: no {cfg.controlled_by} demonstrations in the training episodes "
-            f"{train_ids} (max_iteration={max_iteration})"
-        )
-    val_demos = load_demonstrations(ds, val_ids, *sel) if val_ids else None
-    prov = dataclasses.replace(prov, n_train=len(train_demos), n_val=len(val_demos or ()))
-    finish_run(out_dir, prov)
-    log.info("%s: %d training demonstrations, %d validation", name, prov.n_train, prov.n_val)
+    with session(tcfg.device, tcfg.dist_backend) as dist:
+        if resume:
+            prov = dist.main_only(lambda: start_run(out_dir, run_cfg, cfg, Provenance(), resume=True))
+            train_ids, val_ids = list(prov.train_episodes), list(prov.val_episodes)
+            max_iteration = prov.max_iteration
+        else:
+            train_ids, val_ids = split(ds, tcfg.val_fraction, tcfg.seed, episodes, cfg.controlled_by,
+                                       cfg.label, max_iteration)
+            fresh = Provenance(
+                dataset=str(Path(ds.root).resolve()),
+                train_episodes=tuple(train_ids),
+                val_episodes=tuple(val_ids),
+                parent=parent,
+                max_iteration=max_iteration,
+            )
+            prov = dist.main_only(lambda: start_run(out_dir, run_cfg, cfg, fresh, resume=False))
+        sel = (cfg.controlled_by, cfg.label, cfg.frame_size, max_iteration, cache_dir,
+               tcfg.progress and dist.is_main)
+        train_demos = dist.main_first(lambda: load_demonstrations(ds, train_ids, *sel))  # rank 0 caches
+        if len(train_demos) == 0:
+            raise OrchardNavError(
+                f"{ds.root}: no {cfg.controlled_by} demonstrations in the training episodes "
+                f"{train_ids} (max_iteration={max_iteration})"
+            )
+        val_demos = dist.main_first(lambda: load_demonstrations(ds, val_ids, *sel)) if val_ids else None
+        prov = dataclasses.replace(prov, n_train=len(train_demos), n_val=len(val_demos or ()))
+        dist.main_only(lambda: finish_run(out_dir, prov))
+        if dist.is_main:
+            log.info("%s: %d training demonstrations, %d validation", name, prov.n_train, prov.n_val)
 
-    torch.manual_seed(tcfg.seed)
-    model = load_keras_dronet(cfg.weights, cfg.model) if pretrained else DroNet(cfg.model)
-    task = DroNetTask(model, cfg, name)
-    Trainer(task, tcfg, train_demos, val_demos, out_dir).fit(resume=resume)
+        torch.manual_seed(tcfg.seed)
+        model = load_keras_dronet(cfg.weights, cfg.model) if pretrained else DroNet(cfg.model)
+        if dist.distributed and model.collision is not None:
+            # No collision label: the head gets no gradient, and DDP refuses a step without one.
+            model.collision.requires_grad_(False)
+        task = DroNetTask(model, cfg, name)
+        Trainer(task, tcfg, train_demos, val_demos, out_dir, dist=dist).fit(resume=resume)
     return out_dir

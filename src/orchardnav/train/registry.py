@@ -17,6 +17,7 @@ from typing import Any
 
 from orchardnav.errors import OrchardNavError
 from orchardnav.models.registry import BASELINES
+from orchardnav.train.distributed import refuse_torchrun
 from orchardnav.train.dronet import DroNetTrainConfig, PretrainedDroNetTrainConfig, train_dronet
 from orchardnav.train.ross2013 import Ross2013TrainConfig, train_ross2013
 
@@ -29,12 +30,14 @@ class BaselineTraining:
     """Its training config, a frozen dataclass (the CLI's flags are generated from it)."""
     train: Callable[..., Path]
     """``train(data, out_dir, cfg, max_iteration, episodes, resume, cache_dir) -> out_dir``."""
+    data_parallel: bool = False
+    """Whether it trains data-parallel under torchrun (else it refuses to start there)."""
 
 
 TRAINING: dict[str, BaselineTraining] = {
     "ross2013": BaselineTraining(Ross2013TrainConfig, train_ross2013),
-    "dronet": BaselineTraining(DroNetTrainConfig, train_dronet),
-    "dronet-pretrained": BaselineTraining(PretrainedDroNetTrainConfig, train_dronet),
+    "dronet": BaselineTraining(DroNetTrainConfig, train_dronet, data_parallel=True),
+    "dronet-pretrained": BaselineTraining(PretrainedDroNetTrainConfig, train_dronet, data_parallel=True),
 }
 """One entry per name in `BASELINES` (a test checks that the two name sets are equal)."""
 
@@ -81,8 +84,12 @@ def train_baseline(
         episodes: episode ids to use (default all); split by episode into train/val.
         resume: continue a killed run in ``out_dir`` (``ross2013`` has nothing to resume).
         cache_dir: where the resized-frame cache lives (default inside the dataset).
+
+    Under torchrun only the ``data_parallel`` baselines start (the DroNets' fits).
     """
     training = _training(name)
+    if not training.data_parallel:
+        refuse_torchrun(f"baseline {name!r}")
     cfg = cfg if cfg is not None else default_config(name)
     if type(cfg) is not training.config_cls:
         raise OrchardNavError(

@@ -18,6 +18,12 @@ The run folder gets ``model.safetensors`` (the best weights, via `TrainTask.save
 states, counters), ``metrics.jsonl`` (one line per epoch) and ``tb/`` (TensorBoard).
 Batches are drawn from a permutation seeded by (seed, epoch), and a resume mid-epoch skips the
 batches already done, so a killed and resumed run retraces the uninterrupted one.
+
+Data-parallel under torchrun (``Trainer(..., dist=Distributed)``, `orchardnav.train.distributed`):
+each rank trains on its strided shard of the epoch's permutation, ``batch_size`` samples a step
+(per rank), through a `DistributedDataParallel` wrapper that averages the gradients; epoch
+metrics and validation losses are summed over the ranks, so every rank decides early stopping
+alike; rank 0 alone writes the run folder, and ``resume.pt`` holds every rank's RNG state.
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from typing import Any
 
 import torch
 from torch import nn
+from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from orchardnav.errors import OrchardNavError
@@ -46,6 +53,7 @@ from orchardnav.models.checkpoint import (
     save_resume_state,
 )
 from orchardnav.progress import progress_bar
+from orchardnav.train.distributed import BACKENDS, Distributed, rank_seed, shard_indices
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +68,8 @@ class TrainerConfig:
     epochs: int = 200
     """Most passes over the training set (authors: up to 200)."""
     batch_size: int = 128
-    """Samples per optimiser step (authors: 128)."""
+    """Samples per optimiser step (authors: 128); under torchrun per rank, so one step averages
+    the gradients of WORLD_SIZE × this many (the learning rate is not scaled)."""
     lr: float = 5e-5
     """Adam learning rate (authors: 5e-5)."""
     weight_decay: float = 0.0
@@ -95,6 +104,9 @@ class TrainerConfig:
     """Write training scalars to TensorBoard every this many steps."""
     progress: bool = True
     """Show tqdm progress bars."""
+    dist_backend: str = "auto"
+    """Process-group backend under torchrun: auto (nccl on CUDA, gloo on CPU), gloo or nccl;
+    unused in a single process."""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "log_every"):
@@ -118,6 +130,8 @@ class TrainerConfig:
             object.__setattr__(self, "amp", "auto" if self.amp else "off")
         if self.amp not in AMP_MODES:
             raise ValueError(f"amp must be one of {AMP_MODES}, got {self.amp!r}")
+        if self.dist_backend not in BACKENDS:
+            raise ValueError(f"dist_backend must be one of {BACKENDS}, got {self.dist_backend!r}")
 
 
 def resolve_device(device: str) -> torch.device:
@@ -174,11 +188,22 @@ class TrainTask:
         model_name: registry name written with the weights.
         convolutional: whether a step is mostly convolutions (``amp: auto`` then uses bfloat16
             on a CPU with native bfloat16, and ``channels_last`` applies).
+        data_parallel: whether `losses` calls the model through `net`, so that data-parallel
+            training averages its gradients (a `Trainer` with several ranks refuses other tasks).
     """
 
     model: nn.Module
     model_name: str = ""
     convolutional: bool = False
+    data_parallel: bool = False
+    _net: nn.Module | None = None
+
+    @property
+    def net(self) -> nn.Module:
+        """What a training step's forward calls: `model`, or during the training epochs of a
+        data-parallel run its `DistributedDataParallel` wrapper (whose backward averages the
+        gradients over the ranks). Validation, checkpoints and grids use `model` itself."""
+        return self.model if self._net is None else self._net
 
     def trainable_parameters(self) -> Iterable[nn.Parameter]:
         """Parameters the optimiser updates (default: all that require grad)."""
@@ -206,7 +231,7 @@ class TrainTask:
         raise NotImplementedError
 
     def on_epoch_end(self, trainer: Trainer, epoch: int, metrics: dict[str, float]) -> None:
-        """After validation of each epoch (e.g. save a grid of reconstructions)."""
+        """After validation of each epoch (e.g. save a grid of reconstructions); on rank 0 only."""
 
 
 @dataclass
@@ -226,21 +251,39 @@ class FitResult:
 
 
 class _EpochSampler(Sampler[int]):
-    """Indices of a seeded permutation, from ``start`` on."""
+    """Rank ``rank``'s shard of a seeded permutation (`shard_indices`), from ``start`` on."""
 
-    def __init__(self, n: int, seed: int, epoch: int, start: int = 0) -> None:
+    def __init__(self, n: int, seed: int, epoch: int, start: int = 0, world_size: int = 1,
+                 rank: int = 0) -> None:
         self.n, self.seed, self.epoch, self.start = n, seed, epoch, start
+        self.world_size, self.rank = world_size, rank
 
     def __iter__(self) -> Iterator[int]:
-        g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
-        return iter(torch.randperm(self.n, generator=g)[self.start :].tolist())
+        shard = shard_indices(self.n, self.seed, self.epoch, self.world_size, self.rank)
+        return iter(shard[self.start :].tolist())
 
     def __len__(self) -> int:
-        return max(0, self.n - self.start)
+        return max(0, self.n // self.world_size - self.start)
+
+
+def _merge_sums(parts: list[tuple[dict[str, float], int]]) -> dict[str, float]:
+    """Per-rank (sums of sample-weighted losses, sample count) → the mean losses over all."""
+    sums: dict[str, float] = {}
+    count = 0
+    for part_sums, part_count in parts:  # rank order: the same result on every rank
+        for k, v in part_sums.items():
+            sums[k] = sums.get(k, 0.0) + v
+        count += part_count
+    return {k: v / max(count, 1) for k, v in sums.items()}
 
 
 class Trainer:
-    """Fits a `TrainTask` on a training set, validating and checkpointing every epoch."""
+    """Fits a `TrainTask` on a training set, validating and checkpointing every epoch.
+
+    ``dist``: this process's rank of a data-parallel run (`orchardnav.train.distributed.session`);
+    None or one rank: a single process. Every rank builds its own Trainer over the whole
+    datasets, with the same config and the same initial weights.
+    """
 
     def __init__(
         self,
@@ -250,16 +293,27 @@ class Trainer:
         val_set: Dataset | None,
         out_dir: str | Path,
         collate_fn: Any = None,
+        dist: Distributed | None = None,
     ) -> None:
         if len(train_set) == 0:  # type: ignore[arg-type]
             raise OrchardNavError("nothing to train on: the training set is empty")
+        self.dist = dist if dist is not None and dist.distributed else None
+        self.world_size = self.dist.world_size if self.dist else 1
+        self.rank = self.dist.rank if self.dist else 0
+        self.is_main = self.rank == 0
+        if self.dist and not task.data_parallel:
+            raise OrchardNavError(f"the {task.model_name or type(task).__name__!r} task does not "
+                                  f"train data-parallel; start it without torchrun")
+        if len(train_set) < self.world_size:  # type: ignore[arg-type]
+            raise OrchardNavError(f"the training set has {len(train_set)} samples, fewer than the "  # type: ignore[arg-type]
+                                  f"{self.world_size} ranks it would be shared among")
         self.task, self.cfg = task, cfg
         self.train_set, self.val_set = train_set, val_set
         if val_set is not None and len(val_set) == 0:  # type: ignore[arg-type]
             self.val_set = None
         self.out_dir = Path(out_dir)
         self.collate_fn = collate_fn
-        self.device = resolve_device(cfg.device)
+        self.device = self.dist.device if self.dist else resolve_device(cfg.device)
         self.amp_dtype = amp_dtype(self.device, cfg.amp, task.convolutional)
         self.channels_last = cfg.channels_last and task.convolutional
         task.model.to(self.device)
@@ -268,11 +322,15 @@ class Trainer:
         params = list(task.trainable_parameters())
         if not params:
             raise ValueError("the task has no trainable parameters")
+        self.ddp: DistributedDataParallel | None = None
+        if self.dist:  # same weights on every rank (it broadcasts rank 0's), gradients averaged
+            self.ddp = DistributedDataParallel(
+                task.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
         self.optimizer = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.scaler = torch.amp.GradScaler(
             "cuda", enabled=self.amp_dtype == torch.float16
         )
-        self.rng = torch.Generator(device=self.device).manual_seed(cfg.seed)
+        self.rng = torch.Generator(device=self.device).manual_seed(rank_seed(cfg.seed, self.rank))
         self.epoch = 0
         self.step_in_epoch = 0
         self.global_step = 0
@@ -311,7 +369,9 @@ class Trainer:
         self.scaler.update()
 
     def log(self, scalars: dict[str, float], prefix: str, step: int) -> None:
-        """Write scalars to TensorBoard under ``prefix/``."""
+        """Write scalars to TensorBoard under ``prefix/`` (rank 0 only)."""
+        if not self.is_main:
+            return
         writer = self.writer
         for key, value in scalars.items():
             writer.add_scalar(f"{prefix}/{key}", value, step)
@@ -332,9 +392,10 @@ class Trainer:
             return self.cfg.num_workers
         return 0 if self.device.type == "cpu" else min(8, max(0, (os.cpu_count() or 1) - 1))
 
-    def _loader(self, dataset: Dataset, sampler: Sampler[int] | None, train: bool = False) -> DataLoader:
-        """Batches of ``dataset``; a training epoch drops a last batch of one sample, on which
-        batch normalisation cannot train (one sample of the epoch left out)."""
+    def _loader(self, dataset: Dataset, sampler: Iterable[int] | None, epoch_len: int = 0) -> DataLoader:
+        """Batches of ``dataset``; a training epoch (of ``epoch_len`` samples on this rank; 0:
+        validation) drops a last batch of one sample, on which batch normalisation cannot train
+        (one sample of the epoch left out)."""
         workers = self._workers()
         return DataLoader(
             dataset,
@@ -345,65 +406,87 @@ class Trainer:
             pin_memory=self.device.type == "cuda",
             collate_fn=self.collate_fn,
             persistent_workers=False,
-            drop_last=train and len(dataset) % self.cfg.batch_size == 1 and len(dataset) > 1,
+            drop_last=epoch_len > 1 and epoch_len % self.cfg.batch_size == 1,
         )
 
     # --- epochs ------------------------------------------------------------------------
 
     def train_epoch(self) -> dict[str, float]:
-        """One pass (or ``max_steps_per_epoch`` steps) over the training set."""
+        """One pass (or ``max_steps_per_epoch`` steps) over the training set (this rank's shard).
+
+        Returns the mean losses over the epoch's samples (of all ranks) and ``samples_per_s``,
+        the samples of all ranks per second of the slowest.
+        """
         cfg = self.cfg
         n = len(self.train_set)  # type: ignore[arg-type]
-        steps_total = math.ceil(n / cfg.batch_size)
+        per_rank = n // self.world_size
+        steps_total = math.ceil(per_rank / cfg.batch_size)
         if cfg.max_steps_per_epoch:
             steps_total = min(steps_total, cfg.max_steps_per_epoch)
         start = self.step_in_epoch
-        sampler = _EpochSampler(n, cfg.seed, self.epoch, start * cfg.batch_size)
+        sampler = _EpochSampler(n, cfg.seed, self.epoch, start * cfg.batch_size, self.world_size,
+                                self.rank)
         self.task.set_mode(True)
         sums: dict[str, float] = {}
         count = 0
         bar = progress_bar(
             total=steps_total, initial=start, desc=f"epoch {self.epoch + 1}/{cfg.epochs}",
-            disable=not cfg.progress, leave=False, unit="step",
+            disable=not (cfg.progress and self.is_main), leave=False, unit="step",
         )
         t0 = time.perf_counter()
-        with bar:
-            for raw in self._loader(self.train_set, sampler, train=True):
-                if self.step_in_epoch >= steps_total:
-                    break
-                batch = self.task.prepare_batch(raw, True, self.rng)
-                with self.autocast():
-                    losses = self.task.losses(batch, True, self.rng)
-                self.step(losses)
-                size = self.task.batch_size(batch)
-                values = {k: float(v.detach()) for k, v in losses.items()}
-                for k, v in values.items():
-                    sums[k] = sums.get(k, 0.0) + v * size
-                count += size
-                self.step_in_epoch += 1
-                self.global_step += 1
-                if self.global_step % cfg.log_every == 0:
-                    self.log(values, "train", self.global_step)
-                bar.update(1)
-                bar.set_postfix(loss=f"{values['loss']:.4g}")
-                if cfg.checkpoint_every and self.step_in_epoch % cfg.checkpoint_every == 0:
-                    self.save_resume()
+        self.task._net = self.ddp  # the training forward goes through DDP (None: the model)
+        try:
+            with bar:
+                for raw in self._loader(self.train_set, sampler, per_rank):
+                    if self.step_in_epoch >= steps_total:
+                        break
+                    batch = self.task.prepare_batch(raw, True, self.rng)
+                    with self.autocast():
+                        losses = self.task.losses(batch, True, self.rng)
+                    self.step(losses)
+                    size = self.task.batch_size(batch)
+                    values = {k: float(v.detach()) for k, v in losses.items()}
+                    for k, v in values.items():
+                        sums[k] = sums.get(k, 0.0) + v * size
+                    count += size
+                    self.step_in_epoch += 1
+                    self.global_step += 1
+                    if self.global_step % cfg.log_every == 0:
+                        self.log(values, "train", self.global_step)  # rank 0's batch
+                    bar.update(1)
+                    bar.set_postfix(loss=f"{values['loss']:.4g}")
+                    if cfg.checkpoint_every and self.step_in_epoch % cfg.checkpoint_every == 0:
+                        self.save_resume()
+        finally:
+            self.task._net = None
         elapsed = time.perf_counter() - t0
-        out = {k: v / max(count, 1) for k, v in sums.items()}
+        if self.dist:
+            self.dist.sync_buffers(self.task.model)  # batch-norm statistics: rank 0's, as DDP's
+            parts = self.dist.all_gather_object((sums, count, elapsed))
+            out = _merge_sums([(s, c) for s, c, _ in parts])
+            count, elapsed = sum(c for _, c, _ in parts), max(e for _, _, e in parts)
+        else:
+            out = {k: v / max(count, 1) for k, v in sums.items()}
         out["samples_per_s"] = count / elapsed if elapsed > 0 else 0.0
         return out
 
     @torch.no_grad()
     def validate(self) -> dict[str, float]:
-        """Mean losses over the validation set, with a fixed-seed RNG (so it is repeatable)."""
+        """Mean losses over the validation set, with a fixed-seed RNG (so it is repeatable).
+
+        Data-parallel, each rank validates every ``world_size``-th sample (from its rank on) and
+        the sums are gathered: every rank returns the same numbers.
+        """
         if self.val_set is None:
             return {}
         self.task.set_mode(False)
         rng = torch.Generator(device=self.device).manual_seed(self.cfg.seed + 7919)
         sums: dict[str, float] = {}
         count = 0
-        loader = self._loader(self.val_set, None)
-        for raw in progress_bar(loader, desc="validate", disable=not self.cfg.progress, leave=False):
+        shard = range(self.rank, len(self.val_set), self.world_size) if self.dist else None  # type: ignore[arg-type]
+        loader = self._loader(self.val_set, shard)
+        show = self.cfg.progress and self.is_main
+        for raw in progress_bar(loader, desc="validate", disable=not show, leave=False):
             batch = self.task.prepare_batch(raw, False, rng)
             with self.autocast():
                 losses = self.task.losses(batch, False, rng)
@@ -411,14 +494,22 @@ class Trainer:
             for k, v in losses.items():
                 sums[k] = sums.get(k, 0.0) + float(v) * size
             count += size
+        if self.dist:
+            return _merge_sums(self.dist.all_gather_object((sums, count)))
         return {k: v / max(count, 1) for k, v in sums.items()}
 
     def fit(self, resume: bool = False) -> FitResult:
-        """Train until ``epochs`` or early stopping; ``resume`` continues from ``resume.pt``."""
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        """Train until ``epochs`` or early stopping; ``resume`` continues from ``resume.pt``.
+
+        Data-parallel, every rank calls it; rank 0 writes the files, and all return once they
+        are written.
+        """
+        if self.is_main:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
         if resume:
             self.load_resume()
-        if self.val_set is None and self.cfg.val_fraction > 0 and not self.finished:
+        if (self.is_main and self.val_set is None and self.cfg.val_fraction > 0
+                and not self.finished):
             warnings.warn(
                 "no validation set: early stopping and the best checkpoint follow the "
                 "training loss",
@@ -436,30 +527,35 @@ class Trainer:
                 self.log(val_metrics, "val", self.global_step)
                 speed = {"samples_per_s": train_metrics["samples_per_s"]}
                 self.log(speed, "train", self.global_step)
-                improved = monitored < self.best - cfg.min_delta
+                improved = monitored < self.best - cfg.min_delta  # the same on every rank
                 if improved:
                     self.best, self.best_epoch, self.bad_epochs = monitored, self.epoch, 0
-                    self.task.save_best(self.out_dir)
+                    if self.is_main:
+                        self.task.save_best(self.out_dir)
                 else:
                     self.bad_epochs += 1
                 self.task.set_mode(False)
-                self.task.on_epoch_end(self, self.epoch, metrics)
                 self.history.append(metrics)
-                with (self.out_dir / "metrics.jsonl").open("a") as f:
-                    f.write(json.dumps(metrics) + "\n")
-                log.info(
-                    "epoch %d: train loss %.5g, val loss %s%s", self.epoch + 1,
-                    train_metrics["loss"],
-                    f"{val_metrics['loss']:.5g}" if val_metrics else "-",
-                    " (best)" if improved else "",
-                )
+                if self.is_main:
+                    self.task.on_epoch_end(self, self.epoch, metrics)
+                    with (self.out_dir / "metrics.jsonl").open("a") as f:
+                        f.write(json.dumps(metrics) + "\n")
+                    log.info(
+                        "epoch %d: train loss %.5g, val loss %s%s", self.epoch + 1,
+                        train_metrics["loss"],
+                        f"{val_metrics['loss']:.5g}" if val_metrics else "-",
+                        " (best)" if improved else "",
+                    )
                 self.epoch += 1
                 self.step_in_epoch = 0
                 if cfg.patience and self.bad_epochs >= cfg.patience:
                     self.stopped_early = True
-                    log.info("early stop: %d epochs without improvement", self.bad_epochs)
+                    if self.is_main:
+                        log.info("early stop: %d epochs without improvement", self.bad_epochs)
                 self.finished = self.stopped_early or self.epoch >= cfg.epochs
                 self.save_resume()
+            if self.dist:
+                self.dist.barrier()  # rank 0's files are complete when any rank returns
         finally:
             if self._writer is not None:
                 self._writer.close()
@@ -471,8 +567,9 @@ class Trainer:
     # --- resume ------------------------------------------------------------------------
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything a resumed run needs."""
-        return {
+        """Everything a resumed run needs (data-parallel: a collective, every rank calls it;
+        ``rank_rng`` holds each rank's RNG states, complete on rank 0)."""
+        state = {
             "model": self.task.model.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "scaler": self.scaler.state_dict(),
@@ -489,13 +586,25 @@ class Trainer:
             "history": self.history,
             "model_name": self.task.model_name,
         }
+        if self.dist:
+            rngs = {"rng": state["rng"], "torch_rng": state["torch_rng"]}
+            state["world_size"] = self.world_size
+            state["rank_rng"] = self.dist.gather_object(rngs)
+        return state
 
     def save_resume(self) -> None:
-        """Write ``resume.pt`` (atomically)."""
-        save_resume_state(self.out_dir / RESUME_FILE, self.state_dict())
+        """Write ``resume.pt`` (atomically; data-parallel: every rank calls it, rank 0 writes)."""
+        state = self.state_dict()
+        if self.is_main:
+            save_resume_state(self.out_dir / RESUME_FILE, state)
 
     def load_resume(self) -> None:
-        """Restore from ``out_dir/resume.pt``."""
+        """Restore from ``out_dir/resume.pt``.
+
+        A state saved at an epoch's end resumes on any number of ranks (ranks it has no RNG
+        state for keep their fresh one); one saved mid-epoch only on as many as saved it, whose
+        shards it splits the rest of the epoch into.
+        """
         path = self.out_dir / RESUME_FILE
         state = load_resume_state(path)
         if state.get("model_name") != self.task.model_name:
@@ -503,6 +612,17 @@ class Trainer:
                 f"{path}: resume state of a {state.get('model_name')!r} run, "
                 f"this is a {self.task.model_name!r} run"
             )
+        saved_world = int(state.get("world_size", 1))
+        if saved_world != self.world_size and state.get("step_in_epoch") and not state["finished"]:
+            raise OrchardNavError(
+                f"{path}: saved in the middle of epoch {state['epoch'] + 1} by {saved_world} "
+                f"rank(s); resume it on {saved_world} (torchrun --nproc-per-node and --nnodes), "
+                f"not {self.world_size}"
+            )
+        rngs: dict[str, Any] | None = {"rng": state.get("rng"), "torch_rng": state.get("torch_rng")}
+        if self.rank > 0:
+            ranks = state.get("rank_rng") or []
+            rngs = ranks[self.rank] if saved_world == self.world_size and self.rank < len(ranks) else None
         try:
             self.task.model.load_state_dict(state["model"])
             self.optimizer.load_state_dict(state["optimizer"])
@@ -510,13 +630,16 @@ class Trainer:
             raise OrchardNavError(f"{path}: does not fit this model/config ({exc})") from exc
         try:
             self.scaler.load_state_dict(state["scaler"])
-            self.rng.set_state(state["rng"])
-            torch.set_rng_state(state["torch_rng"])
-        except (RuntimeError, KeyError) as exc:
+            if rngs is not None:
+                self.rng.set_state(rngs["rng"])
+                torch.set_rng_state(rngs["torch_rng"])
+        except (RuntimeError, KeyError, TypeError) as exc:
             raise OrchardNavError(f"{path}: unusable RNG/scaler state ({exc})") from exc
         for key in ("epoch", "step_in_epoch", "global_step", "best", "best_epoch",
                     "bad_epochs", "finished", "stopped_early", "history"):
             setattr(self, key, state[key])
+        if not self.is_main:
+            return
         if self.finished:
             log.info("%s: run already finished (epoch %d); nothing to resume", path, self.epoch)
         else:

@@ -2,7 +2,9 @@
 
 ``train_vae(data, out)`` → a run folder (``orchardnav.models.checkpoint``) with the best VAE,
 ``recon/epoch_NNN.png`` (originals above, reconstructions from μ below, one per epoch),
-``metrics.jsonl`` and TensorBoard logs in ``tb/``.
+``metrics.jsonl`` and TensorBoard logs in ``tb/``. Under torchrun (``torchrun --nproc-per-node N
+-m orchardnav train vae …``) it trains data-parallel on N ranks (`orchardnav.train.distributed`)
+into the same run folder.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from orchardnav.models.checkpoint import WEIGHTS_FILE, Provenance, RunConfig, sa
 from orchardnav.models.registry import load_model
 from orchardnav.models.vae import VAE, VAEConfig, to_model_range, vae_losses
 from orchardnav.train.common import finish_run, open_dataset, run_folder_guard, split, start_run
+from orchardnav.train.distributed import Distributed, session
 from orchardnav.train.trainer import Trainer, TrainerConfig, TrainTask
 
 log = logging.getLogger(__name__)
@@ -56,6 +59,7 @@ class VAETask(TrainTask):
 
     model_name = "vae"
     convolutional = True
+    data_parallel = True
 
     def __init__(self, model: VAE, cfg: VAETrainConfig, grid: torch.Tensor | None) -> None:
         self.model = model
@@ -72,7 +76,7 @@ class VAETask(TrainTask):
         return to_model_range(x)  # (B, 3, S, S) in [-1, 1]
 
     def losses(self, batch: torch.Tensor, train: bool, rng: torch.Generator) -> dict:
-        return vae_losses(self.model(batch, rng), batch, self.cfg.beta)
+        return vae_losses(self.net(batch, rng), batch, self.cfg.beta)
 
     def save_best(self, out_dir: Path) -> None:
         save_weights(self.model, out_dir / WEIGHTS_FILE, self.model_name)
@@ -131,6 +135,10 @@ def train_vae(
 
     Returns:
         ``out_dir``; its ``model.safetensors`` is the VAE with the lowest validation loss.
+
+    Under torchrun every rank calls it: rank 0 makes the run folder and the frame cache before
+    the others read them, each rank trains on its shard (``batch_size`` frames a step each),
+    rank 0 writes the results.
     """
 
     cfg = cfg or VAETrainConfig()
@@ -138,27 +146,37 @@ def train_vae(
     ds = open_dataset(data)
     tcfg = cfg.trainer
     run_cfg = RunConfig("vae", to_dict(cfg.model), to_dict(cfg))
-    if resume:
-        prov = start_run(out_dir, run_cfg, cfg, Provenance(), resume=True)
-        train_ids, val_ids = list(prov.train_episodes), list(prov.val_episodes)
-    else:
-        train_ids, val_ids = split(ds, tcfg.val_fraction, tcfg.seed, episodes)
-        prov = Provenance(
-            dataset=str(Path(ds.root).resolve()),
-            train_episodes=tuple(train_ids), val_episodes=tuple(val_ids),
-            parent=str(Path(init_from).resolve()) if init_from is not None else "",
-        )
-        prov = start_run(out_dir, run_cfg, cfg, prov, resume=False)
-    size = cfg.model.image_size
-    train_set = ImageFrames(ds, train_ids, size=size, cache_dir=cache_dir, progress=tcfg.progress)
-    val_set = (
-        ImageFrames(ds, val_ids, size=size, cache_dir=cache_dir, progress=tcfg.progress)
-        if val_ids else None
-    )
-    prov = dataclasses.replace(prov, n_train=len(train_set), n_val=len(val_set or ()))
-    finish_run(out_dir, prov)
-    log.info("VAE: %d training frames, %d validation frames", prov.n_train, prov.n_val)
+    with session(tcfg.device, tcfg.dist_backend) as dist:
+        if resume:
+            prov = dist.main_only(lambda: start_run(out_dir, run_cfg, cfg, Provenance(), resume=True))
+            train_ids, val_ids = list(prov.train_episodes), list(prov.val_episodes)
+        else:
+            train_ids, val_ids = split(ds, tcfg.val_fraction, tcfg.seed, episodes)
+            fresh = Provenance(
+                dataset=str(Path(ds.root).resolve()),
+                train_episodes=tuple(train_ids), val_episodes=tuple(val_ids),
+                parent=str(Path(init_from).resolve()) if init_from is not None else "",
+            )
+            prov = dist.main_only(lambda: start_run(out_dir, run_cfg, cfg, fresh, resume=False))
+        size, shown = cfg.model.image_size, tcfg.progress and dist.is_main
 
+        def frames(ids: list[int]) -> ImageFrames:
+            return ImageFrames(ds, ids, size=size, cache_dir=cache_dir, progress=shown)
+
+        train_set = dist.main_first(lambda: frames(train_ids))  # rank 0 fills the cache
+        val_set = dist.main_first(lambda: frames(val_ids)) if val_ids else None
+        prov = dataclasses.replace(prov, n_train=len(train_set), n_val=len(val_set or ()))
+        dist.main_only(lambda: finish_run(out_dir, prov))
+        if dist.is_main:
+            log.info("VAE: %d training frames, %d validation frames", prov.n_train, prov.n_val)
+        _fit_vae(out_dir, cfg, train_set, val_set, resume, init_from, dist)
+    return out_dir
+
+
+def _fit_vae(out_dir: Path, cfg: VAETrainConfig, train_set: ImageFrames, val_set: ImageFrames | None,
+             resume: bool, init_from: str | Path | None, dist: Distributed) -> None:
+    """Build the VAE (fresh, or from ``init_from``) and fit it (`train_vae`'s second half)."""
+    tcfg = cfg.trainer
     grid = None
     if cfg.recon_grid:
         source = val_set if val_set is not None else train_set
@@ -173,5 +191,4 @@ def train_vae(
                                   f"fit of {cfg.model}")
         model.load_state_dict(start.state_dict())
     task = VAETask(model, cfg, grid)
-    Trainer(task, tcfg, train_set, val_set, out_dir).fit(resume=resume)
-    return out_dir
+    Trainer(task, tcfg, train_set, val_set, out_dir, dist=dist).fit(resume=resume)
