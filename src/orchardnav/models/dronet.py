@@ -321,7 +321,7 @@ class DroNetController:
     def reset(self) -> None:
         """No memory between ticks: nothing to forget."""
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict(self, obs: Mapping[str, np.ndarray]) -> DroNetOutput:
         """The raw network outputs for this tick's frame, each (1,)."""
 

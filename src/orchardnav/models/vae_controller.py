@@ -88,7 +88,7 @@ class VAEController(nn.Module):
     def reset(self) -> None:
         """No memory between ticks: nothing to forget."""
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def select_action(self, obs: Mapping[str, np.ndarray]) -> float:
         """The command for this tick, in [-1, 1]."""
         if self.training:
