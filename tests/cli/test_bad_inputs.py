@@ -212,16 +212,22 @@ CASES = [
     case("eval ttest nope.json m.json", ("nope.json",), text("m.json", "{}")),
     case("eval ttest bad.json m.json", ("bad.json",), both(text("bad.json", "{nope"), text("m.json", "{}"))),
     case("eval ttest m.json m.json", ("m.json", "rollouts"), text("m.json", '{"a": 1}')),
+    case("eval fly --controller run --out o --address auto", ("--address", "--backend ray"), RUN),
+    case("eval seeds --workdir w --profile tiny --backend nope", ("backend", "nope")),
     # dagger (its refusals live in imitation/loop.py)
     case(f"{DAGGER} --workdir w --workers 0", ("workers",), timeout_s=60),
     case(f"{DAGGER} --workdir f.txt", ("f.txt",), text("f.txt", "hi"), timeout_s=60),
     case(f"{DAGGER} --workdir w --camera 50", ("camera side 50", "multiple of 32")),
+    case(f"{DAGGER} --workdir w --address auto", ("--address", "--backend ray")),
+    case(f"{DAGGER} --workdir w --backend slurm", ("backend", "slurm")),
+    case(f"{DAGGER} --workdir w --backend ray --workers 0", ("workers",)),
     # reproduce (its refusals live in report/)
     case(f"{REPRODUCE} --seeds 0", ("--seeds",)),
     case(f"{REPRODUCE},apple", ("apple",)),
     case("reproduce --workdir w --profile tiny --controllers ross2013,dronet", ("vae",)),
     case("reproduce --workdir w --profile huge", ("huge",)),
     case(f"{REPRODUCE} --workers 0", ("workers",)),
+    case(f"{REPRODUCE} --address ray://head:10001", ("--address", "--backend ray")),
     case(f"{REPRODUCE},dronet-pretrained --dronet-weights nope.h5", ("nope.h5",)),
     case("reproduce --workdir f.txt --profile tiny --controllers vae", ("f.txt",), text("f.txt", "hi")),
     # export and the latency benchmark
@@ -235,6 +241,9 @@ CASES = [
          lambda d: controller_run(d / "run", "ross2013")),
     case("bench latency --run apple=run", ("apple",), RUN),
     case("bench latency --run vae=nope", ("--run", "nope")),
+    case("bench rollout --flights 0", ("--flights",)),
+    case("bench rollout --address auto", ("--address", "--backend ray")),
+    case("bench rollout --backend ray --address 127.0.0.1:1", ("--address 127.0.0.1:1",)),
 ]
 
 
@@ -294,6 +303,22 @@ def test_the_installed_command_says_the_same(row: Case, tmp_path: Path) -> None:
                          capture_output=True, text=True, timeout=row.timeout_s, env=env)
     check(row, res.returncode, res.stdout, res.stderr)
     assert tree(work) == before
+
+
+@pytest.mark.parametrize("cmd", [f"{DAGGER} --workdir w", REPRODUCE, "eval fly --controller run --out o",
+                                 "bench rollout"])
+def test_backend_ray_without_ray_is_one_line_naming_the_extra(cmd: str, tmp_path: Path, monkeypatch,
+                                                              capsys) -> None:
+    from orchardnav.cli.main import run
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if it were not installed
+    monkeypatch.chdir(tmp_path)
+    row = Case([*shlex.split(cmd), "--backend", "ray"], ("--backend ray", "pip install 'orchardnav[scale]'"),
+               lambda d: None, 60.0)
+    code = run(row.args)
+    out = capsys.readouterr()
+    check(row, code, out.out, out.err)
+    assert not list(tmp_path.iterdir())
 
 
 def test_force_overwrites_what_a_plain_call_refuses(tmp_path: Path) -> None:

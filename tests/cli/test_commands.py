@@ -135,6 +135,13 @@ def test_bench_sim_and_data_print_one_json_line(tmp_path) -> None:
     assert data["recorder_ticks_per_s"] > 0 and data["loader_samples_per_s"] > 0
 
 
+def test_bench_rollout_prints_the_flights_throughput() -> None:
+    res = json.loads(invoke("bench", "rollout", "--json", "--workers", "1", "--flights", "1"))
+    assert res["backend"] == "local" and res["workers"] == 1 and res["flights"] == 1
+    assert res["ticks"] > 0 and res["ticks_per_s"] > 0 and res["flights_per_s"] > 0
+    assert res["image_hw"] == [32, 32]
+
+
 def test_export_fp32_and_int8_with_its_closed_loop_check(tiny_workdir, tmp_path) -> None:
     out = tmp_path / "policy.onnx"
     text = invoke("export", str(tiny_workdir / "iter_1" / "policy"), str(out), "--frame-size", "32x32",
@@ -163,8 +170,8 @@ def test_bench_latency_times_every_backend(tiny_workdir) -> None:
 def test_every_command_has_help() -> None:
     for args in (["world", "make"], ["world", "map"], ["sim", "expert"], ["eval", "fly"], ["eval", "plots"],
                  ["eval", "seeds"], ["eval", "ttest"], ["dagger"], ["demo"], ["reproduce"], ["bench", "sim"],
-                 ["bench", "data"], ["bench", "train"], ["bench", "latency"], ["export"], ["fly"],
-                 ["sim", "serve"], ["sim", "fly"]):
+                 ["bench", "data"], ["bench", "train"], ["bench", "latency"], ["bench", "rollout"],
+                 ["export"], ["fly"], ["sim", "serve"], ["sim", "fly"]):
         assert "Usage" in invoke(*args, "--help"), args
 
 

@@ -6,6 +6,8 @@ import json
 
 import typer
 
+from orchardnav.cli.flags import ADDRESS, BACKEND, WORKERS_HELP
+
 app = typer.Typer(help="Benchmarks printing JSON.", no_args_is_help=True)
 
 
@@ -62,6 +64,24 @@ def sim(
     from orchardnav.bench.sim import bench_sim
 
     emit(bench_sim(preset=preset, ticks=ticks, ticks_large=ticks_large), as_json)
+
+
+@app.command("rollout")
+def rollout(
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON line."),
+    workers: int | None = typer.Option(None, help=WORKERS_HELP),
+    backend: str = BACKEND.default,
+    address: str | None = ADDRESS.default,
+    flights: int = typer.Option(8, help="Short flights (6 m rows) to fly."),
+    image_size: int = typer.Option(32, help="Camera side, px (tiny profile: 32, quick: 96)."),
+    record: bool = typer.Option(True, help="Record every tick into the flights' datasets, as the loop does."),
+    seed: int = typer.Option(0, help="Seeds the flights."),
+) -> None:
+    """Roll-out throughput: ticks/s and flights/s of short simulated-pilot flights on a backend."""
+    from orchardnav.bench.rollout import bench_rollout
+
+    emit(bench_rollout(workers=workers, backend=backend, flights=flights, address=address, record=record,
+                       image_size=image_size, seed=seed), as_json)
 
 
 @app.command("latency")

@@ -13,8 +13,18 @@ from typing import Any
 
 import typer
 
-from orchardnav.cli.flags import FlagStyle, build_config, command_with_flags, param
+from orchardnav.cli.flags import (
+    ADDRESS,
+    BACKEND,
+    WORKERS_HELP,
+    FlagStyle,
+    build_config,
+    chosen_backend,
+    command_with_flags,
+    param,
+)
 from orchardnav.errors import OrchardNavError
+from orchardnav.eval.backend import Workers
 from orchardnav.imitation.profile import PROFILES, DaggerProfile
 from orchardnav.models.registry import CONTROLLERS
 
@@ -55,8 +65,8 @@ def _table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def run(workdir: Path, profile: DaggerProfile, workers: int | None, progress: bool) -> None:
-    """Run (or continue) the loop and print its table."""
+def run(workdir: Path, profile: DaggerProfile, workers: Workers, progress: bool) -> None:
+    """Run (or continue) the loop (``workers``: processes, or a `Backend`) and print its table."""
     from orchardnav.imitation.loop import run_dagger
 
     summary = run_dagger(workdir, profile, workers=workers, progress=progress)
@@ -84,12 +94,16 @@ def chosen_profile(kw: dict[str, Any], values: dict[str, Any], style: FlagStyle)
 def _dagger(kw: dict[str, Any], values: dict[str, Any]) -> None:
     from orchardnav.imitation.human import check_pilot
 
+    backend = chosen_backend(kw["backend"], kw["workers"], kw["address"])
     profile = chosen_profile(kw, values, PROFILE_STYLE)
     if kw["pilot"].startswith("human"):
+        if backend.kind != "local":
+            raise OrchardNavError(f"--pilot {kw['pilot']}: a person flies here, in a window; "
+                                  f"leave out --backend {backend.kind}")
         run_with_person(kw["workdir"], profile, kw["pilot"], kw["progress"])
         return
     check_pilot(kw["workdir"], "simulated")
-    run(kw["workdir"], profile, kw["workers"], kw["progress"])
+    run(kw["workdir"], profile, backend, kw["progress"])
 
 
 def run_with_person(workdir: Path, profile: DaggerProfile, pilot: str, progress: bool) -> None:
@@ -122,8 +136,7 @@ def run_with_person(workdir: Path, profile: DaggerProfile, pilot: str, progress:
     typer.echo(f"results: {Path(workdir).resolve()} (summary.json, {ROWS_FILE}: the take-overs per row)")
 
 
-_WORKERS = param("workers", int | None, typer.Option(
-    None, help="Roll-out processes (default: the number of cores)."))
+_WORKERS = param("workers", int | None, typer.Option(None, help=WORKERS_HELP))
 CAMERA = param("camera", int | None, typer.Option(
     None, "--camera", help="Camera and VAE input side, px, a multiple of 32 (β scaled by the pixel "
                            "count); default: the profile's (quick: 96; 64 before docs/learning.md)."))
@@ -146,6 +159,8 @@ dagger = command_with_flags(
             "quick", help=f"One of {', '.join(PROFILES)}: quick (2-core CPU, over 25 min), paper (the "
                           "paper's scale, for a GPU machine), tiny (seconds, for checks).")),
         _WORKERS,
+        BACKEND,
+        ADDRESS,
         CAMERA,
         PAPER_POLICY,
         PILOT,

@@ -15,7 +15,17 @@ from typing import Any
 import typer
 
 from orchardnav.cli.dagger import CAMERA, PAPER_POLICY, PILOT, PROFILE_STYLE, chosen_profile
-from orchardnav.cli.flags import FlagStyle, build_config, command_with_configs, command_with_flags, param
+from orchardnav.cli.flags import (
+    ADDRESS,
+    BACKEND,
+    WORKERS_HELP,
+    FlagStyle,
+    build_config,
+    chosen_backend,
+    command_with_configs,
+    command_with_flags,
+    param,
+)
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.evaluate import EVAL_ROWS, evaluate
 from orchardnav.imitation.profile import PROFILES, DaggerProfile
@@ -44,11 +54,12 @@ def ints(text: str, what: str) -> list[int]:
 def _fly(kw: dict[str, Any], values: dict[str, dict[str, Any]]) -> None:
     from orchardnav.eval.rollout import RolloutConfig
 
+    backend = chosen_backend(kw["backend"], kw["workers"], kw["address"])
     conditions = build_config(FlightConditions, None, values["conditions"], style=CONDITION_STYLE)
     sim = build_config(SimConfig, None, values["sim"], style=CAMERA_STYLE)
     doc = evaluate(kw["controller"], kw["out"], conditions, rows=ints(kw["rows"], "--rows"),
                    flights_per_row=kw["flights"], watch=kw["watch"], seed=kw["seed"],
-                   rollout=RolloutConfig(sim=sim, record=False), workers=kw["workers"])
+                   rollout=RolloutConfig(sim=sim, record=False), workers=backend)
     typer.echo(json.dumps(doc["rollouts"], indent=1))
     typer.echo(f"results: {Path(kw['out']).resolve()}")
 
@@ -64,7 +75,9 @@ app.command("fly")(command_with_configs(
         param("flights", int, typer.Option(1, help="Flights per row.")),
         param("watch", bool, typer.Option(True, help="The pilot watches and takes over (else: nobody).")),
         param("seed", int, typer.Option(0, help="Seeds the flights.")),
-        param("workers", int | None, typer.Option(None, help="Processes (default: the number of cores).")),
+        param("workers", int | None, typer.Option(None, help=WORKERS_HELP)),
+        BACKEND,
+        ADDRESS,
     ],
     _fly,
     "Fly CONTROLLER along rows and write per-flight and pooled metrics and a map per flight.",
@@ -76,8 +89,9 @@ def _seeds(kw: dict[str, Any], values: dict[str, Any]) -> None:
 
     if kw["pilot"].startswith("human"):
         raise OrchardNavError("--pilot human: a person flies one loop, in a window (orchardnav dagger)")
+    backend = chosen_backend(kw["backend"], kw["workers"], kw["address"])
     profile = chosen_profile(kw, values, SWEEP_STYLE)
-    table = run_seeds(kw["workdir"], profile, ints(kw["seeds"], "--seeds"), kw["workers"], kw["progress"])
+    table = run_seeds(kw["workdir"], profile, ints(kw["seeds"], "--seeds"), backend, kw["progress"])
     typer.echo(format_table(table))
     typer.echo(f"results: {Path(kw['workdir']).resolve() / SEEDS_FILE} (seeds.png, seed_S/)")
 
@@ -92,7 +106,9 @@ app.command("seeds")(command_with_flags(
         param("workdir", Path, typer.Option(..., "--workdir", help="Folder of the sweep: seed_S/ per seed.")),
         param("seeds", str, typer.Option("0,1,2", help="Comma-separated seeds, one loop run each.")),
         param("profile", str, typer.Option("quick", help=f"One of {', '.join(PROFILES)}.")),
-        param("workers", int | None, typer.Option(None, help="Roll-out processes (default: the cores).")),
+        param("workers", int | None, typer.Option(None, help=WORKERS_HELP)),
+        BACKEND,
+        ADDRESS,
         CAMERA,
         PAPER_POLICY,
         PILOT,

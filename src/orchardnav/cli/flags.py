@@ -23,6 +23,7 @@ import typer
 
 from orchardnav.config import load_yaml
 from orchardnav.errors import OrchardNavError
+from orchardnav.eval.backend import BACKENDS, RAY_EXTRA, Backend, as_backend
 
 SCALARS = (bool, int, float, str)
 
@@ -207,3 +208,21 @@ def named_paths(items: list[str], flag: str) -> dict[str, Path]:
             raise OrchardNavError(f"{flag} {name}: {path} does not exist")
         out[name] = Path(path)
     return out
+
+
+# -- where a command's flights are flown ------------------------------------------------------------
+
+WORKERS_HELP = ("Roll-out processes, or Ray actors with --backend ray (default: the number of cores; "
+                "on a Ray cluster named by --address, its CPUs).")
+BACKEND = param("backend", str, typer.Option(
+    "local", help=f"Where flights are flown: {' or '.join(BACKENDS)} (actors on a Ray cluster, the "
+                  f"files sent back here; {RAY_EXTRA})."))
+ADDRESS = param("address", str | None, typer.Option(
+    None, help="The Ray cluster to fly on with --backend ray: ray://HEAD:10001, HEAD:6379 or auto; "
+               "default: start a local Ray instance with --workers CPUs."))
+
+
+def chosen_backend(kind: str, workers: int | None, address: str | None) -> Backend:
+    """The `Backend` that ``--backend``, ``--workers`` and ``--address`` name, checked before
+    anything is flown: a bad choice, or Ray asked for and not installed, is one error line."""
+    return as_backend(Backend(kind, workers, address))

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import typer
 
+from orchardnav.cli.flags import ADDRESS, BACKEND, WORKERS_HELP, chosen_backend
 from orchardnav.errors import OrchardNavError
 from orchardnav.report.profile import ALL_CONTROLLERS, PROFILES
 
@@ -24,7 +25,9 @@ def reproduce(
     dronet_weights: str = typer.Option(
         "", help="DroNet's Keras model_weights.h5 for dronet-pretrained "
                   "(default: $ORCHARDNAV_DRONET_WEIGHTS)."),
-    workers: int | None = typer.Option(None, help="Roll-out processes (default: the number of cores)."),
+    workers: int | None = typer.Option(None, help=WORKERS_HELP),
+    backend: str = BACKEND.default,
+    address: str | None = ADDRESS.default,
     pilot: str = typer.Option("default", help="The simulated pilot: default, late, inconsistent or "
                                               "fitted:DATASET (docs/dagger.md)."),
     progress: bool = typer.Option(True, help="Progress bars (on a terminal)."),
@@ -36,6 +39,7 @@ def reproduce(
     from orchardnav.report.profile import get_reproduce_profile
     from orchardnav.report.run import run_reproduce
 
+    rollouts = chosen_backend(backend, workers, address)
     names = tuple(c.strip() for c in controllers.split(",") if c.strip())
     chosen = get_reproduce_profile(profile, controllers=names, dronet_weights=dronet_weights or None)
     if seed is not None:
@@ -47,6 +51,6 @@ def reproduce(
             chosen.loop, pilot=pilot_config(pilot, chosen.loop.pilot)))
     if seeds < 1:
         raise OrchardNavError(f"--seeds must be ≥ 1, got {seeds}")
-    doc = run_reproduce(workdir, chosen, seeds=seeds, workers=workers, progress=progress)
+    doc = run_reproduce(workdir, chosen, seeds=seeds, workers=rollouts, progress=progress)
     typer.echo(headline(doc))
     typer.echo(f"report: {Path(workdir).resolve() / 'report.md'} (report.json, figures beside it)")

@@ -12,9 +12,10 @@ import numpy as np
 
 from orchardnav.config import to_dict
 from orchardnav.errors import OrchardNavError
+from orchardnav.eval.backend import Workers, as_backend
 from orchardnav.eval.metrics import command_histogram, pooled_metrics
 from orchardnav.eval.plots import flight_map
-from orchardnav.eval.rollout import FlightSpec, RolloutConfig, check_workers, run_flights
+from orchardnav.eval.rollout import FlightSpec, RolloutConfig, run_flights
 from orchardnav.lock import FolderLock
 from orchardnav.paths import make_folder
 from orchardnav.world.conditions import FlightConditions
@@ -32,7 +33,7 @@ def evaluate(
     watch: bool = True,
     seed: int = 0,
     rollout: RolloutConfig | None = None,
-    workers: int | None = None,
+    workers: Workers = None,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Fly ``controller`` ``flights_per_row`` times along each of ``rows``.
@@ -48,7 +49,7 @@ def evaluate(
         watch: the simulated pilot watches and takes over (else the agent flies alone).
         seed: seeds the flights.
         rollout: camera, drone and pilot (default: 128×128 camera, the default pilot).
-        workers: processes (default: one per core).
+        workers: processes (default: one per core), or a `Backend` (flights on Ray).
         progress: a progress bar on a terminal.
 
     Returns:
@@ -63,7 +64,7 @@ def evaluate(
     except (ValueError, OrchardNavError) as exc:
         raise OrchardNavError(f"eval: {exc}") from exc
     out = Path(out)
-    check_workers(workers)
+    as_backend(workers)
     make_folder(out, "folder", "--out")
     with FolderLock(out, "evaluation output"):  # one writer: a second is refused, changing nothing
         return _fly_and_measure(controller, out, base, flights, watch, seed, rollout, workers, progress)
@@ -77,7 +78,7 @@ def _fly_and_measure(
     watch: bool,
     seed: int,
     rollout: RolloutConfig | None,
-    workers: int | None,
+    workers: Workers,
     progress: bool,
 ) -> dict[str, Any]:
     """`evaluate` once ``out`` is locked: fly ``flights`` (conditions, index in row), draw, measure."""

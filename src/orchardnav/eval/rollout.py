@@ -7,6 +7,11 @@ its run folder once, records every tick into its own one-episode dataset (a *sha
 ``<out>/shards/<key>/``) and writes the flight's track and metrics to ``<out>/flights/<key>.json``
 and ``.npz``, the JSON last. A flight whose JSON exists is done and is not flown again, so a
 killed batch resumes where it stopped.
+
+On a Ray backend (`eval.backend.Backend`) the workers are Ray actors, which may run on other
+machines: each is sent its controller's files once (`eval.shipping`), records a flight into a
+folder of its own and sends the shard's files, track and metrics back; this process writes them
+into ``<out>`` with the same code as a local flight (`land`), so the files are the same.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import os
 import shutil
 import signal
 import sys
+import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -34,7 +40,16 @@ from orchardnav.config import from_dict, to_dict
 from orchardnav.data.recorder import Recorder
 from orchardnav.data.schema import EpisodeMeta
 from orchardnav.errors import OrchardNavError
+from orchardnav.eval.backend import Backend, Workers, as_backend, default_workers
 from orchardnav.eval.metrics import flight_metrics
+from orchardnav.eval.shipping import (
+    FolderCopy,
+    ShippedController,
+    read_folder,
+    ship_controller,
+    unpacked,
+    write_folder,
+)
 from orchardnav.models.registry import load_controller
 from orchardnav.paths import resolved_path, stored_path
 from orchardnav.pilot.shared_control import FlightLog, PilotConfig, SimulatedPilot, fly
@@ -170,6 +185,16 @@ def _controller(run_dir: str):
     return _CONTROLLERS[(path, stamp)]
 
 
+def _shipped_controller(shipped: ShippedController):
+    """`_controller` for a worker that was sent the controller's files: loaded once per version."""
+    key = (shipped.source, shipped.stamp)
+    if key not in _CONTROLLERS:
+        _CONTROLLERS.clear()
+        with unpacked(shipped) as path:
+            _CONTROLLERS[key] = load_controller(path)
+    return _CONTROLLERS[key]
+
+
 def fly_alone(env, agent, seed: int, options: dict[str, Any], on_tick=None) -> FlightLog:
     """The agent flies the row with nobody watching, until a collision, the end or the time limit."""
     return fly(env, agent, None, seed, options, on_tick)
@@ -205,6 +230,21 @@ def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path,
     env = _env(cfg.sim)
     agent = _controller(spec.controller) if spec.controller else None
     shard = out_dir / "shards" / spec.key
+    result = fly_recorded(spec, cfg, env, agent, shard, spec_doc(spec, out_dir), flier)
+    save_result(out_dir, result)
+    return result
+
+
+def fly_recorded(spec: FlightSpec, cfg: RolloutConfig, env: Any, agent: Any, shard: Path,
+                 doc: dict[str, Any], flier: Flier = simulated_flier) -> FlightResult:
+    """Fly one flight and, with ``cfg.record``, record it into the one-episode dataset ``shard``.
+
+    Args:
+        env, agent: the env to fly in and the controller (None when demonstrating).
+        shard: the folder of the flight's dataset (one left by a cut flight is flown again).
+        doc: ``spec_doc(spec, out_dir)`` of the folder the flight's files belong to: the
+            episode's metadata says where its controller is from there.
+    """
     if shard.exists():
         shutil.rmtree(shard)  # a flight cut by a kill: fly it again from the start
     rec = meta = None
@@ -213,8 +253,8 @@ def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path,
         rec = Recorder(shard, codec=cfg.codec, fsync_interval_s=None)
         meta = EpisodeMeta.simulated(
             spec.conditions, controller="expert" if agent is None else spec.controller_name,
-            checkpoint=spec_doc(spec, out_dir)["controller"], seed=spec.seed, iteration=spec.iteration,
-            tags=(*spec.tags, f"flight:{spec.key}"), config=spec_doc(spec, out_dir),
+            checkpoint=doc["controller"], seed=spec.seed, iteration=spec.iteration,
+            tags=(*spec.tags, f"flight:{spec.key}"), config=doc,
         )
 
     try:
@@ -231,8 +271,43 @@ def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path,
     finally:
         if rec is not None:
             rec.close()
-    result = FlightResult(spec, metrics, flight.xy_world, flight.pilot, flight.commands,
-                          shard if cfg.record else None, takeovers, frames)
+    return FlightResult(spec, metrics, flight.xy_world, flight.pilot, flight.commands,
+                        shard if cfg.record else None, takeovers, frames)
+
+
+# -- one flight far away (a Ray actor) ------------------------------------------------------------
+
+
+@dataclass
+class ShippedFlight:
+    """A flight flown where ``<out>`` is not: its result (no shard path) and its shard's files."""
+
+    result: FlightResult
+    shard: FolderCopy | None
+    """The shard dataset's tree (`shipping.read_folder`); None when not recorded."""
+
+
+def fly_shipped(spec: FlightSpec, cfg: RolloutConfig, doc: dict[str, Any],
+                controller: ShippedController | None) -> ShippedFlight:
+    """Fly one flight with the simulated pilot in a worker that may share no file system with
+    the caller: the controller comes as its files, the shard is recorded into a temporary folder
+    and comes back as files; `land` writes them. The env and controller stay for the next flight."""
+    env = _env(cfg.sim)
+    agent = _shipped_controller(controller) if controller is not None else None
+    with tempfile.TemporaryDirectory(prefix="orchardnav-flight-") as tmp:
+        result = fly_recorded(spec, cfg, env, agent, Path(tmp) / spec.key, doc)
+        tree = read_folder(result.shard) if result.shard is not None else None
+    return ShippedFlight(dataclasses.replace(result, shard=None), tree)
+
+
+def land(out_dir: Path, flight: ShippedFlight) -> FlightResult:
+    """Write a shipped flight into ``out_dir`` as `fly_spec` writes a local one: the shard, then
+    the result files (the JSON last)."""
+    result = flight.result
+    if flight.shard is not None:
+        shard = Path(out_dir) / "shards" / result.spec.key
+        write_folder(flight.shard, shard)
+        result = dataclasses.replace(result, shard=shard)
     save_result(out_dir, result)
     return result
 
@@ -349,16 +424,18 @@ def one_torch_thread() -> Iterator[None]:
         torch.set_num_threads(before)
 
 
+def _init_actor() -> None:
+    """A Ray actor is one core's renderer and controller too (Ray ends it with its driver)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def _work(args: tuple[FlightSpec, RolloutConfig, str, int]) -> FlightResult:
     spec, cfg, out_dir, parent_pid = args
     if os.getppid() != parent_pid:  # orphaned (no parent-death signal on this OS): write nothing
         os._exit(1)
     return fly_spec(spec, cfg, Path(out_dir))
-
-
-def default_workers() -> int:
-    """One worker per core (a renderer takes one core)."""
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 
 
 def _done(result: FlightResult, bar: Any) -> None:
@@ -384,7 +461,7 @@ def run_flights(
     specs: Sequence[FlightSpec],
     cfg: RolloutConfig,
     out_dir: str | Path,
-    workers: int | None = None,
+    workers: Workers = None,
     progress: bool = True,
     desc: str = "flights",
     flier: Flier | None = None,
@@ -395,7 +472,9 @@ def run_flights(
         specs: the flights; keys must be unique.
         cfg: how to fly and record.
         out_dir: where ``flights/`` and ``shards/`` go.
-        workers: processes (default: the number of cores); 1 flies in this process.
+        workers: processes (default: the number of cores); 1 flies in this process. Or a
+            `Backend`: ``Backend("ray", …)`` flies every flight on Ray actors, and the files come
+            back here, the same as the local processes write them.
         progress: a tqdm bar over the flights.
         flier: who flies each flight (`Flier`), in this process one after the other (a person at
             the sticks); None: the simulated pilot, in ``workers`` processes.
@@ -407,7 +486,8 @@ def run_flights(
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
         raise ValueError(f"flight keys must be unique, got {keys}")
-    workers = check_workers(workers)
+    backend = as_backend(workers)
+    processes = check_workers(backend.workers) if backend.kind == "local" else None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     results: dict[str, FlightResult] = {}
@@ -424,28 +504,20 @@ def run_flights(
         else:
             results[s.key] = done
     bar = progress_bar(total=len(specs), initial=len(results), desc=desc, disable=not progress, leave=False)
+
+    def landed(r: FlightResult) -> None:
+        results[r.spec.key] = r
+        _done(r, bar)
+
     try:
-        if todo and (workers == 1 or len(todo) == 1 or flier is not None):
+        if todo and (flier is not None or processes == 1 or (processes is not None and len(todo) == 1)):
             with one_torch_thread():  # as in a worker: the same numbers whoever flies it
                 for s in todo:
-                    results[s.key] = fly_spec(s, cfg, out_dir, flier or simulated_flier)
-                    _done(results[s.key], bar)
-        elif todo:
-            # An executor, not multiprocessing.Pool: a Pool whose worker is killed replaces it and
-            # waits for the lost flight forever; the executor raises BrokenProcessPool.
-            ctx = mp.get_context("spawn")
-            me = os.getpid()
-            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_init_worker,
-                                     initargs=(me,)) as pool:
-                futures = [pool.submit(_work, (s, cfg, str(out_dir), me)) for s in todo]
-                try:
-                    for future in as_completed(futures):
-                        r = future.result()
-                        results[r.spec.key] = r
-                        _done(r, bar)
-                except BaseException:
-                    pool.shutdown(wait=True, cancel_futures=True)  # flights in the air still land
-                    raise
+                    landed(fly_spec(s, cfg, out_dir, flier or simulated_flier))
+        elif todo and processes is not None:
+            _fly_in_processes(todo, cfg, out_dir, processes, landed)
+        elif todo:  # a Ray backend: every flight on an actor, even one
+            _fly_on_ray(todo, cfg, out_dir, backend, landed)
     except BrokenProcessPool as exc:
         raise OrchardNavError(
             f"{out_dir}: a flight's worker process died ({exc}); the flights that landed are kept, "
@@ -454,3 +526,48 @@ def run_flights(
     finally:
         bar.close()
     return [results[k] for k in keys]
+
+
+def _fly_in_processes(todo: list[FlightSpec], cfg: RolloutConfig, out_dir: Path, workers: int,
+                      landed: Callable[[FlightResult], None]) -> None:
+    """Fly ``todo`` in a spawn pool of ``workers`` processes; ``landed`` gets each result as it lands."""
+    # An executor, not multiprocessing.Pool: a Pool whose worker is killed replaces it and
+    # waits for the lost flight forever; the executor raises BrokenProcessPool.
+    ctx = mp.get_context("spawn")
+    me = os.getpid()
+    with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_init_worker,
+                             initargs=(me,)) as pool:
+        futures = [pool.submit(_work, (s, cfg, str(out_dir), me)) for s in todo]
+        try:
+            for future in as_completed(futures):
+                landed(future.result())
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)  # flights in the air still land
+            raise
+
+
+def _fly_on_ray(todo: list[FlightSpec], cfg: RolloutConfig, out_dir: Path, backend: Backend,
+                landed: Callable[[FlightResult], None]) -> None:
+    """Fly ``todo`` on Ray actors (`fly_shipped`), writing each flight here as it lands (`land`)."""
+    # Imported here: Ray is an optional extra, imported only when a Ray backend is asked for.
+    from orchardnav.eval.ray_pool import RayPool, WorkerLost, cluster_cpus, connect
+
+    connect(backend)
+    with RayPool(backend, min(backend.workers or cluster_cpus(), len(todo)), initializer=_init_actor) as pool:
+        # Each controller's files go to the object store once, whatever the number of flights.
+        shipped = {run: pool.put(ship_controller(run)) for run in dict.fromkeys(s.controller for s in todo)
+                   if run}
+        for s in todo:
+            pool.submit(fly_shipped, s, cfg, spec_doc(s, out_dir), shipped.get(s.controller or ""))
+        try:
+            for flight in pool.results():
+                landed(land(out_dir, flight))
+        except BaseException as exc:
+            for flight in pool.landing():  # flights in the air still land
+                land(out_dir, flight)
+            if isinstance(exc, WorkerLost):
+                raise OrchardNavError(
+                    f"{out_dir}: {exc} during a flight; the flights that landed are kept, rerun to fly "
+                    f"the rest"
+                ) from None
+            raise

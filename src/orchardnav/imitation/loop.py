@@ -36,9 +36,10 @@ import numpy as np
 
 from orchardnav.config import load_yaml, save_yaml, to_dict
 from orchardnav.errors import OrchardNavError
+from orchardnav.eval.backend import Workers, as_backend
 from orchardnav.eval.metrics import alone_metrics, command_histogram, pooled_metrics
 from orchardnav.eval.plots import command_histograms, flight_map, intervention_boxplot
-from orchardnav.eval.rollout import Flier, FlightResult, check_workers
+from orchardnav.eval.rollout import Flier, FlightResult
 from orchardnav.imitation.plan import EVAL_DIR, FINAL, iteration_dir
 from orchardnav.imitation.profile import DaggerProfile
 from orchardnav.imitation.steps import aggregate, evaluate_policy, fit, label, roll_out
@@ -146,13 +147,14 @@ def holds_profile(workdir: Path, profile: Any, what: str = "an imitation-loop wo
 def run_dagger(
     workdir: str | Path,
     profile: DaggerProfile,
-    workers: int | None = None,
+    workers: Workers = None,
     progress: bool = True,
     stop_after: int | None = None,
     flier: Flier | None = None,
 ) -> dict[str, Any]:
     """Run (or continue) the imitation loop in ``workdir``; returns the summary.
 
+    ``workers``: roll-out processes (default: one per core), or a `Backend` (flights on Ray).
     ``flier``: who flies the pilot's and the watched flights (a person: `imitation.human`);
     None: the simulated pilot.
 
@@ -165,7 +167,7 @@ def run_dagger(
     controllers' loops through their iterations this way, in turn.
     """
     workdir = Path(workdir)
-    check_workers(workers)
+    as_backend(workers)
     # Refusals and a finished workdir first, reading only: no lock file is left where no run goes.
     if workdir.is_dir() and holds_profile(workdir, profile) and (workdir / SUMMARY_FILE).is_file():
         log.info("%s: already finished; nothing to do", workdir)
@@ -189,7 +191,7 @@ def run_dagger(
 
 
 def _run_dagger(
-    workdir: Path, profile: DaggerProfile, workers: int | None, progress: bool, stop_after: int | None,
+    workdir: Path, profile: DaggerProfile, workers: Workers, progress: bool, stop_after: int | None,
     flier: Flier | None = None,
 ) -> dict[str, Any]:
     """`run_dagger` once the workdir is locked and checked."""
@@ -221,7 +223,7 @@ def _run_dagger(
 
 
 def run_iteration(
-    workdir: Path, profile: DaggerProfile, k: int, policy: Path | None, workers: int | None, progress: bool,
+    workdir: Path, profile: DaggerProfile, k: int, policy: Path | None, workers: Workers, progress: bool,
     flier: Flier | None = None,
 ) -> Path:
     """Iteration ``k`` in a locked, checked workdir (each step skipped when its marker file

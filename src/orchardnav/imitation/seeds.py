@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from orchardnav.errors import OrchardNavError
+from orchardnav.eval.backend import Workers
 from orchardnav.eval.metrics import welch_ttest
 from orchardnav.imitation.loop import run_dagger, write_json
 from orchardnav.imitation.profile import DaggerProfile
@@ -42,7 +43,7 @@ def run_seeds(
     workdir: str | Path,
     profile: DaggerProfile,
     seeds: list[int],
-    workers: int | None = None,
+    workers: Workers = None,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Run (or continue) the loop of ``profile`` once per seed in ``W/seed_S``; returns the table.

@@ -21,6 +21,7 @@ from orchardnav.data.reader import FlightDataset
 from orchardnav.data.recorder import Recorder
 from orchardnav.data.staging import add_episodes
 from orchardnav.errors import OrchardNavError
+from orchardnav.eval.backend import Workers
 from orchardnav.eval.rollout import Flier, FlightResult, RolloutConfig, run_flights
 from orchardnav.imitation.plan import EVAL_DIR, FINAL, VAE_ONLY_TAG, eval_specs, flight_specs, iteration_dir
 from orchardnav.imitation.profile import DaggerProfile
@@ -43,7 +44,7 @@ def roll_out(
     iteration: int | str,
     workdir: str | Path,
     controller_run: Path | None = None,
-    workers: int | None = None,
+    workers: Workers = None,
     progress: bool = True,
     flier: Flier | None = None,
 ) -> list[FlightResult]:
@@ -66,7 +67,7 @@ def evaluate_policy(
     iteration: int,
     workdir: str | Path,
     policy_run: Path,
-    workers: int | None = None,
+    workers: Workers = None,
     progress: bool = True,
     flier: Flier | None = None,
 ) -> list[FlightResult]:

@@ -38,8 +38,9 @@ import numpy as np
 
 from orchardnav.deploy.latency import backend_latency
 from orchardnav.errors import OrchardNavError
+from orchardnav.eval.backend import Workers, as_backend
 from orchardnav.eval.predict import dataset_predictions
-from orchardnav.eval.rollout import RolloutConfig, check_workers, run_flights
+from orchardnav.eval.rollout import RolloutConfig, run_flights
 from orchardnav.imitation.loop import check_workdir, holds_profile, run_dagger, write_json
 from orchardnav.imitation.plan import flight_specs, iteration_dir
 from orchardnav.imitation.steps import DATASET_DIR, rollout_config
@@ -112,18 +113,19 @@ def run_reproduce(
     workdir: str | Path,
     profile: ReproduceProfile,
     seeds: int = 1,
-    workers: int | None = None,
+    workers: Workers = None,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Run (or continue) the reproduction of ``profile`` for ``seeds`` seeds in ``workdir``,
     then write ``report.json``, ``report.md`` and the figures; returns the report document.
+    ``workers``: roll-out processes (default: one per core), or a `Backend` (flights on Ray).
 
     One process writes a workdir at a time (`FolderLock`). A rerun with more seeds adds them.
     """
     from orchardnav.report.document import write_report
 
     workdir = Path(workdir)
-    check_workers(workers)
+    as_backend(workers)
     seed_list = seeds_of(profile, seeds)
     weights = pretrained_weights(profile) if PRETRAINED in profile.controllers else None
     if workdir.is_dir():
@@ -149,7 +151,7 @@ def convert_pretrained(workdir: Path, weights: Path) -> Path:
     return train_baseline(PRETRAINED, None, out, cfg)
 
 
-def run_seed(workdir: Path, profile: ReproduceProfile, seed: int, workers: int | None,
+def run_seed(workdir: Path, profile: ReproduceProfile, seed: int, workers: Workers,
              progress: bool) -> Path:
     """Steps 1–4 of the module's docstring for one seed; returns ``W/seed_S``."""
     here = seed_dir(workdir, seed)
