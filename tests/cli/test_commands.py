@@ -171,6 +171,7 @@ def test_every_command_has_help() -> None:
     for args in (["world", "make"], ["world", "map"], ["sim", "expert"], ["eval", "fly"], ["eval", "plots"],
                  ["eval", "seeds"], ["eval", "ttest"], ["dagger"], ["demo"], ["reproduce"], ["bench", "sim"],
                  ["bench", "data"], ["bench", "train"], ["bench", "latency"], ["bench", "rollout"],
+                 ["bench", "memory"], ["bench", "estimate"],
                  ["export"], ["fly"], ["sim", "serve"], ["sim", "fly"]):
         assert "Usage" in invoke(*args, "--help"), args
 

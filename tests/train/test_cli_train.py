@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import torch
 from train_helpers import record, tiny_vae_cfg
 from typer.testing import CliRunner
@@ -69,12 +70,38 @@ def test_bad_input_is_one_line_exit_2(tiny_dataset, tmp_path):
 def test_bench_train_json_small():
     res = runner.invoke(app, ["bench", "train", "--json", "--device", "cpu", "--image-size",
                               "32", "--vae-batch", "2", "--vae-steps", "1", "--policy-batch",
-                              "8", "--policy-steps", "2"])
+                              "8", "--policy-steps", "2", "--loader-frames", "20", "--loader-images", "8"])
     assert res.exit_code == 0, res.output
     out = json.loads(res.output.strip().splitlines()[-1])
     assert out["vae_images_per_s"] > 0 and out["policy_latents_samples_per_s"] > 0
     assert out["vae_images_per_s_fp32"] > 0 and out["vae_speedup"] > 0
+    assert out["vae_encode_images_per_s"] > 0 and out["loader_images_per_s"] > 0
+    assert out["loader_workers"] == 0 and out["loader_share_of_step"] > 0  # a CPU loads in-process
+    assert out["peak_rss_mib"] > 0
     assert out["device"] == "cpu"
+
+
+def test_bench_memory_and_estimate(tmp_path):
+    res = runner.invoke(app, ["bench", "memory", "--json", "--frames", "40,80", "--image-size", "32",
+                              "--batch-size", "16"])
+    assert res.exit_code == 0, res.output
+    mem = json.loads(res.output.strip().splitlines()[-1])
+    small, large = mem["sizes"]["40"], mem["sizes"]["80"]
+    assert large["cache_mib"] == pytest.approx(2 * small["cache_mib"], rel=0.05)
+    assert small["anon_mib_peak"] >= small["anon_mib_before"] > 0
+    train = tmp_path / "train.json"
+    train.write_text(json.dumps({"vae_images_per_s": 100, "vae_encode_images_per_s": 400,
+                                 "policy_latents_samples_per_s": 5000}) + "\n")
+    rollout = tmp_path / "rollout.json"
+    rollout.write_text("some log line\n" + json.dumps({"ticks_per_s": 120}) + "\n")
+    res = runner.invoke(app, ["bench", "estimate", "--json", "--profile", "quick", "--train", str(train),
+                              "--rollout", str(rollout)])
+    assert res.exit_code == 0, res.output
+    est = json.loads(res.output.strip().splitlines()[-1])
+    assert est["profile"] == "quick" and est["total_minutes"] > est["minutes"]["vae_fit"] > 0
+    res = runner.invoke(app, ["bench", "estimate", "--train", str(tmp_path / "none.json"),
+                              "--rollout", str(rollout)])
+    assert res.exit_code != 0 and "--train" in str(res.exception)
 
 
 def _vae_args(data, out, *extra):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import typer
 
@@ -29,13 +30,59 @@ def train(
     policy_batch: int = typer.Option(128, "--policy-batch", help="Samples per policy step."),
     vae_steps: int = typer.Option(5, "--vae-steps", help="Timed VAE steps."),
     policy_steps: int = typer.Option(50, "--policy-steps", help="Timed policy steps."),
+    loader_frames: int = typer.Option(512, help="Frames in the loader's recorded dataset."),
+    loader_images: int = typer.Option(2048, help="Augmented frames timed through the loader."),
 ) -> None:
-    """Training throughput: VAE images/s, policy samples/s (latent fast path and full path)."""
+    """Training throughput: VAE images/s (float32 and the path training takes, their ratio),
+    encoder images/s, policy samples/s, the loader feeding the VAE, peak memory."""
     from orchardnav.bench.train import bench_train
 
     emit(bench_train(device=device, image_size=image_size, vae_batch=vae_batch,
                      policy_batch=policy_batch, vae_steps=vae_steps,
-                     policy_steps=policy_steps), as_json)
+                     policy_steps=policy_steps, loader_frames=loader_frames,
+                     loader_images=loader_images), as_json)
+
+
+@app.command("memory")
+def memory(
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON line."),
+    frames: str = typer.Option("2000,8000", help="Dataset sizes, frames (comma-separated)."),
+    image_size: int = typer.Option(128, "--image-size", help="Training frame side, px."),
+    batch_size: int = typer.Option(128, help="Loader batch size."),
+) -> None:
+    """Training memory against dataset size: one epoch of the VAE's loader over each size,
+    anonymous (held) and file-backed (page cache) memory, MiB."""
+    from orchardnav.bench.train import bench_train_memory
+    from orchardnav.cli.flags import ints
+
+    emit(bench_train_memory(tuple(ints(frames, "--frames")), image_size, batch_size), as_json)
+
+
+@app.command("estimate")
+def estimate(
+    train: Path = typer.Option(..., "--train", help="`bench train --json` output measured on the machine."),
+    rollout: Path = typer.Option(..., "--rollout", help="`bench rollout --json` output measured on it, "
+                                 "at the profile's camera size."),
+    profile: str = typer.Option("paper", help="Imitation-loop profile: paper, quick or tiny."),
+    intervention_rate: float = typer.Option(0.2, help="Share of agent ticks the pilot flies (policy data)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON line."),
+) -> None:
+    """How long one imitation loop of a profile would take on the machine those rates came from."""
+    from orchardnav.bench.estimate import MeasuredRates, estimate_loop
+    from orchardnav.imitation.profile import get_profile
+
+    rates = MeasuredRates.from_bench(read_json_line(train, "--train"), read_json_line(rollout, "--rollout"))
+    emit(estimate_loop(get_profile(profile), rates, intervention_rate), as_json)
+
+
+def read_json_line(path: Path, flag: str) -> dict:
+    """The last line of a benchmark's output, as JSON; a missing or broken file is one error."""
+    from orchardnav.errors import OrchardNavError
+
+    try:
+        return json.loads(path.read_text().strip().splitlines()[-1])
+    except (OSError, ValueError, IndexError) as exc:
+        raise OrchardNavError(f"{flag} {path}: not a benchmark's JSON output ({exc})") from exc
 
 
 @app.command("data")

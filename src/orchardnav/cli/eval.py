@@ -24,6 +24,7 @@ from orchardnav.cli.flags import (
     chosen_backend,
     command_with_configs,
     command_with_flags,
+    ints,
     param,
 )
 from orchardnav.errors import OrchardNavError
@@ -38,17 +39,6 @@ CONDITION_STYLE = FlagStyle(hidden=frozenset({("row",)}))
 """Every flight condition is a flag but the row: ``--rows`` lists the rows to fly."""
 CAMERA_STYLE = FlagStyle(only=("image_width", "image_height", "max_time_s"))
 """The camera size and the time limit of the simulator's settings."""
-
-
-def ints(text: str, what: str) -> list[int]:
-    """Comma-separated integers, or one clear error naming ``what``."""
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise OrchardNavError(f"{what}: expected comma-separated integers, got {text!r}") from None
-    if not values:
-        raise OrchardNavError(f"{what}: name at least one, got {text!r}")
-    return values
 
 
 def _fly(kw: dict[str, Any], values: dict[str, dict[str, Any]]) -> None:

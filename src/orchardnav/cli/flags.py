@@ -226,3 +226,14 @@ def chosen_backend(kind: str, workers: int | None, address: str | None) -> Backe
     """The `Backend` that ``--backend``, ``--workers`` and ``--address`` name, checked before
     anything is flown: a bad choice, or Ray asked for and not installed, is one error line."""
     return as_backend(Backend(kind, workers, address))
+
+
+def ints(text: str, what: str) -> list[int]:
+    """Comma-separated integers, or one clear error naming ``what``."""
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise OrchardNavError(f"{what}: expected comma-separated integers, got {text!r}") from None
+    if not values:
+        raise OrchardNavError(f"{what}: name at least one, got {text!r}")
+    return values

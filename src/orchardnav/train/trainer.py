@@ -387,7 +387,9 @@ class Trainer:
 
     # --- loaders -----------------------------------------------------------------------
 
-    def _workers(self) -> int:
+    def loader_workers(self) -> int:
+        """Data-loading processes: ``num_workers``, or by default none on a CPU (loading in
+        this process) and up to 8 beside a GPU."""
         if self.cfg.num_workers >= 0:
             return self.cfg.num_workers
         return 0 if self.device.type == "cpu" else min(8, max(0, (os.cpu_count() or 1) - 1))
@@ -396,7 +398,7 @@ class Trainer:
         """Batches of ``dataset``; a training epoch (of ``epoch_len`` samples on this rank; 0:
         validation) drops a last batch of one sample, on which batch normalisation cannot train
         (one sample of the epoch left out)."""
-        workers = self._workers()
+        workers = self.loader_workers()
         return DataLoader(
             dataset,
             batch_size=self.cfg.batch_size,
