@@ -214,9 +214,10 @@ def named_paths(items: list[str], flag: str) -> dict[str, Path]:
 
 WORKERS_HELP = ("Roll-out processes, or Ray actors with --backend ray (default: the number of cores; "
                 "on a Ray cluster named by --address, its CPUs).")
+_RAY_EXTRA_HELP = RAY_EXTRA.replace("[", "\\[")  # Rich's help markup would read [scale] as a style
 BACKEND = param("backend", str, typer.Option(
     "local", help=f"Where flights are flown: {' or '.join(BACKENDS)} (actors on a Ray cluster, the "
-                  f"files sent back here; {RAY_EXTRA})."))
+                  f"files sent back here; {_RAY_EXTRA_HELP})."))
 ADDRESS = param("address", str | None, typer.Option(
     None, help="The Ray cluster to fly on with --backend ray: ray://HEAD:10001, HEAD:6379 or auto; "
                "default: start a local Ray instance with --workers CPUs."))
