@@ -129,8 +129,10 @@ STANDARD_VAE_EPOCHS = 6
 def standard_reproduce() -> ReproduceProfile:
     """The paper's VAE (128 px, latent 256, β = 3) and rows (73.15 m), with the quick profile's
     policy fitting, one pilot flight per row to start and one training flight per row and
-    iteration; six evaluation flights where the paper flies ten. Sized from step times measured
-    on a 2-core CPU for one background run of about three hours (``docs/reproduce.md``)."""
+    iteration; six evaluation flights where the paper flies ten, and one flight a row in the
+    unseen orchards' whole rows where it flies three (the first row's in the morning, the
+    second's in the afternoon). Sized from step times measured on a 2-core CPU for one
+    background run of about three hours (``docs/reproduce.md``)."""
     quick = quick_profile()
     paper = paper_profile()
     loop = dataclasses.replace(
@@ -144,7 +146,7 @@ def standard_reproduce() -> ReproduceProfile:
                                    frame_size=paper.vae.model.image_size),
     )
     return ReproduceProfile(name="standard", loop=reproduce_loop(loop, 1), distance_flights=6,
-                            orchard_flights_per_row=2)
+                            orchard_flights_per_row=1)
 
 
 def quick_reproduce() -> ReproduceProfile:
