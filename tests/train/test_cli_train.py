@@ -90,8 +90,9 @@ def test_bench_memory_and_estimate(tmp_path):
     assert large["cache_mib"] == pytest.approx(2 * small["cache_mib"], rel=0.05)
     assert small["anon_mib_peak"] >= small["anon_mib_before"] > 0
     train = tmp_path / "train.json"
-    train.write_text(json.dumps({"vae_images_per_s": 100, "vae_encode_images_per_s": 400,
-                                 "policy_latents_samples_per_s": 5000}) + "\n")
+    timed = {"vae_images_per_s": 100, "vae_encode_images_per_s": 400, "policy_latents_samples_per_s": 5000,
+             "image_size": 96, "vae_channels": [16, 32, 64, 128, 128]}  # the quick profile's VAE
+    train.write_text(json.dumps(timed) + "\n")
     rollout = tmp_path / "rollout.json"
     rollout.write_text("some log line\n" + json.dumps({"ticks_per_s": 120}) + "\n")
     res = runner.invoke(app, ["bench", "estimate", "--json", "--profile", "quick", "--train", str(train),
@@ -99,6 +100,9 @@ def test_bench_memory_and_estimate(tmp_path):
     assert res.exit_code == 0, res.output
     est = json.loads(res.output.strip().splitlines()[-1])
     assert est["profile"] == "quick" and est["total_minutes"] > est["minutes"]["vae_fit"] > 0
+    res = runner.invoke(app, ["bench", "estimate", "--profile", "paper", "--train", str(train),
+                              "--rollout", str(rollout)])
+    assert res.exit_code != 0 and "bench train --profile paper" in str(res.exception)
     res = runner.invoke(app, ["bench", "estimate", "--train", str(tmp_path / "none.json"),
                               "--rollout", str(rollout)])
     assert res.exit_code != 0 and "--train" in str(res.exception)

@@ -122,6 +122,7 @@ def bench_train(
     loader_frames: int = 512,
     loader_images: int = 2048,
     seed: int = 0,
+    vae_model: VAEConfig | None = None,
 ) -> dict[str, Any]:
     """VAE training images/s and policy training samples/s (latent fast path and full path).
 
@@ -144,6 +145,8 @@ def bench_train(
         loader_frames: frames in the loader's dataset.
         loader_images: frames timed through the loader.
         seed: seeds the data, the weights and the loader's order.
+        vae_model: the VAE's sizes (default: the paper's at ``image_size``); its
+            ``image_size`` then overrides the argument.
 
     Returns:
         A JSON-safe dict of rates and the settings that produced them.
@@ -156,7 +159,9 @@ def bench_train(
     if threads:
         torch.set_num_threads(threads)
     tcfg = TrainerConfig(device=device, progress=False, batch_size=vae_batch)
-    vcfg = VAETrainConfig(model=VAEConfig(image_size=image_size), trainer=tcfg)
+    model = vae_model or VAEConfig(image_size=image_size)
+    image_size = model.image_size
+    vcfg = VAETrainConfig(model=model, trainer=tcfg)
     images = torch.randint(0, 256, (vae_batch, 3, image_size, image_size), dtype=torch.uint8,
                            generator=torch.Generator().manual_seed(seed))
     dummy = TensorDataset(torch.zeros(1))
@@ -179,6 +184,8 @@ def bench_train(
             "torch": str(torch.__version__),
             "threads": torch.get_num_threads(),
             "image_size": image_size,
+            "vae_channels": list(model.channels),
+            "vae_latent_dim": model.latent_dim,
             "vae_batch": vae_batch,
             "vae_images_per_s": round(rates["chosen"], 1),
             "vae_images_per_s_fp32": round(rates["fp32"], 1),

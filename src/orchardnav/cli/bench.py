@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from orchardnav.cli.flags import ADDRESS, BACKEND, WORKERS_HELP
+from orchardnav.errors import OrchardNavError
 
 app = typer.Typer(help="Benchmarks printing JSON.", no_args_is_help=True)
 
@@ -32,15 +33,23 @@ def train(
     policy_steps: int = typer.Option(50, "--policy-steps", help="Timed policy steps."),
     loader_frames: int = typer.Option(512, help="Frames in the loader's recorded dataset."),
     loader_images: int = typer.Option(2048, help="Augmented frames timed through the loader."),
+    profile: str | None = typer.Option(None, help="Time this imitation-loop profile's VAE (sizes and "
+                                       "batch), e.g. quick; default: the paper's at --image-size."),
 ) -> None:
     """Training throughput: VAE images/s (float32 and the path training takes, their ratio),
     encoder images/s, policy samples/s, the loader feeding the VAE, peak memory."""
     from orchardnav.bench.train import bench_train
 
+    vae_model = None
+    if profile is not None:
+        from orchardnav.imitation.profile import get_profile
+
+        vae = get_profile(profile).vae
+        vae_model, vae_batch = vae.model, vae.trainer.batch_size
     emit(bench_train(device=device, image_size=image_size, vae_batch=vae_batch,
                      policy_batch=policy_batch, vae_steps=vae_steps,
                      policy_steps=policy_steps, loader_frames=loader_frames,
-                     loader_images=loader_images), as_json)
+                     loader_images=loader_images, vae_model=vae_model), as_json)
 
 
 @app.command("memory")
@@ -71,14 +80,20 @@ def estimate(
     from orchardnav.bench.estimate import MeasuredRates, estimate_loop
     from orchardnav.imitation.profile import get_profile
 
-    rates = MeasuredRates.from_bench(read_json_line(train, "--train"), read_json_line(rollout, "--rollout"))
-    emit(estimate_loop(get_profile(profile), rates, intervention_rate), as_json)
+    loop = get_profile(profile)
+    timed = read_json_line(train, "--train")
+    model = loop.vae.model
+    if (timed.get("image_size"), timed.get("vae_channels")) != (model.image_size, list(model.channels)):
+        raise OrchardNavError(
+            f"--train {train}: timed a VAE of {timed.get('image_size')} px, channels "
+            f"{timed.get('vae_channels')}; profile {profile!r} fits {model.image_size} px, channels "
+            f"{list(model.channels)}: measure it with `orchardnav bench train --profile {profile} --json`")
+    rates = MeasuredRates.from_bench(timed, read_json_line(rollout, "--rollout"))
+    emit(estimate_loop(loop, rates, intervention_rate), as_json)
 
 
 def read_json_line(path: Path, flag: str) -> dict:
     """The last line of a benchmark's output, as JSON; a missing or broken file is one error."""
-    from orchardnav.errors import OrchardNavError
-
     try:
         return json.loads(path.read_text().strip().splitlines()[-1])
     except (OSError, ValueError, IndexError) as exc:
