@@ -178,20 +178,25 @@ def _controller(run_dir: str):
     path = str(Path(run_dir).resolve())
     # an exported .onnx file, or a run folder
     weights = Path(path) if Path(path).is_file() else Path(path) / "model.safetensors"
-    stamp = os.stat(weights).st_mtime_ns
-    if (path, stamp) not in _CONTROLLERS:
-        _CONTROLLERS.clear()
-        _CONTROLLERS[(path, stamp)] = load_controller(path)
-    return _CONTROLLERS[(path, stamp)]
+    return _cached_controller((path, os.stat(weights).st_mtime_ns), lambda: load_controller(path))
 
 
 def _shipped_controller(shipped: ShippedController):
     """`_controller` for a worker that was sent the controller's files: loaded once per version."""
-    key = (shipped.source, shipped.stamp)
+
+    def load():
+        with unpacked(shipped) as path:
+            return load_controller(path)
+
+    return _cached_controller((shipped.source, shipped.stamp), load)
+
+
+def _cached_controller(key: tuple[str, int], load: Callable[[], Any]):
+    """The controller under ``key`` (its source and its weights' mtime, ns): ``load()``-ed once
+    per version, the previous one forgotten."""
     if key not in _CONTROLLERS:
         _CONTROLLERS.clear()
-        with unpacked(shipped) as path:
-            _CONTROLLERS[key] = load_controller(path)
+        _CONTROLLERS[key] = load()
     return _CONTROLLERS[key]
 
 
@@ -402,9 +407,7 @@ def _init_worker(parent_pid: int) -> None:
     spawned worker inherits its environment.)
     """
     _die_with_parent(parent_pid)
-    import torch
-
-    torch.set_num_threads(1)
+    _init_actor()
 
 
 @contextlib.contextmanager
@@ -425,7 +428,8 @@ def one_torch_thread() -> Iterator[None]:
 
 
 def _init_actor() -> None:
-    """A Ray actor is one core's renderer and controller too (Ray ends it with its driver)."""
+    """One torch thread: a worker, pool process or Ray actor (which Ray ends with its driver), is
+    one core's renderer and controller."""
     import torch
 
     torch.set_num_threads(1)
