@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -51,7 +52,8 @@ def test_dagger_flags_come_from_the_profile(tmp_path) -> None:
     assert not (tmp_path / "w").exists()
 
 
-@pytest.mark.parametrize("where", [["--rows", "6"], ["--preset", "walnut", "--rows", "1"]])
+@pytest.mark.parametrize("where", [["--rows", "6"],
+                                   ["--preset", "walnut", "--runtime", "torch", "--rows", "1"]])
 def test_eval_fly_unseen_rows_and_the_walnut_orchard(tiny_workdir, tmp_path, where) -> None:
     out_dir = tmp_path / "eval"
     out = invoke("eval", "fly", "--controller", str(tiny_workdir / "iter_1" / "policy"), "--out",
@@ -60,6 +62,7 @@ def test_eval_fly_unseen_rows_and_the_walnut_orchard(tiny_workdir, tmp_path, whe
     doc = json.loads((out_dir / "metrics.json").read_text())
     assert doc["conditions"]["preset"] == ("walnut" if "walnut" in where else "mixed")
     assert [f["row"] for f in doc["flights"]] == [int(where[-1])]
+    assert [f["runtime"] for f in doc["flights"]] == ["torch" if "torch" in where else "onnxruntime"]
     assert len(list((out_dir / "maps").glob("*.png"))) == 1
 
 
@@ -140,6 +143,19 @@ def test_bench_rollout_prints_the_flights_throughput() -> None:
     assert res["backend"] == "local" and res["workers"] == 1 and res["flights"] == 1
     assert res["ticks"] > 0 and res["ticks_per_s"] > 0 and res["flights_per_s"] > 0
     assert res["image_hw"] == [32, 32]
+
+
+def test_bench_rollout_with_a_controller_on_each_runtime(tiny_workdir, tmp_path) -> None:
+    policy = tmp_path / "policy"
+    shutil.copytree(tiny_workdir / "iter_1" / "policy", policy)
+    for runtime in ("torch", "onnxruntime"):
+        res = json.loads(invoke("bench", "rollout", "--json", "--workers", "1", "--flights", "1",
+                                "--controller", str(policy), "--runtime", runtime, "--no-record"))
+        assert res["runtime"] == runtime and res["controller"] == str(policy.resolve())
+        assert res["ticks_per_s"] > 0
+    assert (policy / "flight-32x32.onnx").is_file()
+    bad = runner.invoke(app, ["bench", "rollout", "--controller", str(policy), "--runtime", "tensorrt"])
+    assert bad.exit_code != 0 and "runtime must be one of" in str(bad.exception or bad.output)
 
 
 def test_export_fp32_and_int8_with_its_closed_loop_check(tiny_workdir, tmp_path) -> None:

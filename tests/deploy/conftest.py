@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from deploy_helpers import small_vae_run
 
-from orchardnav.deploy.export import export_onnx
+from orchardnav.models.onnx_export import export_onnx
 
 
 @pytest.fixture(scope="session")

@@ -8,11 +8,11 @@ import torch
 from deploy_helpers import small_vae_run
 
 from orchardnav.config import to_dict
-from orchardnav.deploy.export import FP32_TOLERANCE, export_onnx, random_ticks
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE, OBS_STATE
 from orchardnav.models.checkpoint import RunConfig, save_weights, write_run_config
 from orchardnav.models.dronet import DroNet, DroNetConfig, PretrainedDroNetConfig
+from orchardnav.models.onnx_export import FP32_TOLERANCE, export_onnx, random_ticks
 from orchardnav.models.onnx_runtime import OnnxController
 from orchardnav.models.registry import load_controller
 
@@ -81,7 +81,7 @@ def test_bad_exports_are_refused_and_write_nothing(tmp_path, vae_export):
 
 
 def test_ross2013_is_not_exported(tmp_path):
-    from orchardnav.deploy.export import export_graph
+    from orchardnav.models.onnx_export import export_graph
     from orchardnav.models.ross2013 import Ross2013Controller, Ross2013Model
 
     with pytest.raises(OrchardNavError, match="ross2013's features are numpy"):

@@ -18,12 +18,12 @@ from typing import Any
 import torch
 
 from orchardnav.config import to_dict
-from orchardnav.deploy.export import CAMERA_HW
 from orchardnav.deploy.latency import backend_latency
 from orchardnav.errors import OrchardNavError
 from orchardnav.models.checkpoint import RunConfig, save_weights, write_run_config
 from orchardnav.models.dronet import DroNet, DroNetConfig
 from orchardnav.models.features import Ross2013FeatureConfig
+from orchardnav.models.onnx_export import CAMERA_HW
 from orchardnav.models.ross2013 import Ross2013Config, Ross2013Model
 from orchardnav.models.vae_controller import VAEController, VAEControllerConfig
 

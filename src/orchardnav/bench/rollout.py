@@ -13,17 +13,19 @@ from pathlib import Path
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.backend import Backend, as_backend
 from orchardnav.eval.rollout import FlightSpec, RolloutConfig, check_workers, run_flights
+from orchardnav.eval.runtime import flown_as
 from orchardnav.imitation.profile import tiny_profile
 
 ROWS = (0, 1, 2, 3, 4, 5)
 """The mixed orchard's training rows; flight i flies row ``ROWS[i % 6]``."""
 
 
-def bench_specs(flights: int, seed: int = 0) -> list[FlightSpec]:
-    """``flights`` demonstrations by the simulated pilot on the tiny profile's short row (6 m),
-    each with its own seed and row."""
+def bench_specs(flights: int, seed: int = 0, controller: str | None = None) -> list[FlightSpec]:
+    """``flights`` flights on the tiny profile's short row (6 m), each with its own seed and row:
+    demonstrations by the simulated pilot, or ``controller`` flying under its watch."""
     conditions = tiny_profile().conditions
-    return [FlightSpec(key=f"bench-{i}", mode="demonstrate", controller_name="expert",
+    mode, name = ("shared", "bench") if controller else ("demonstrate", "expert")
+    return [FlightSpec(key=f"bench-{i}", mode=mode, controller=controller, controller_name=name,
                        conditions=conditions.replace(row=ROWS[i % len(ROWS)]),
                        seed=seed * 1_000_003 + i, tags=("bench",))
             for i in range(flights)]
@@ -31,7 +33,7 @@ def bench_specs(flights: int, seed: int = 0) -> list[FlightSpec]:
 
 def bench_rollout(workers: int | None = None, backend: str = "local", flights: int = 8,
                   address: str | None = None, record: bool = True, image_size: int = 32,
-                  seed: int = 0) -> dict:
+                  seed: int = 0, controller: str | Path | None = None, runtime: str = "auto") -> dict:
     """Fly ``flights`` short flights (the tiny profile's: 6 m rows) and time them.
 
     The timer runs from the call of `run_flights` to its return: the workers' start (spawned
@@ -47,11 +49,15 @@ def bench_rollout(workers: int | None = None, backend: str = "local", flights: i
         record: record every tick into the flights' shard datasets (as the loop does).
         image_size: camera side, px (the tiny profile's 32; the quick profile flies 96).
         seed: seeds the flights.
+        controller: a trained controller's run folder (or ``.onnx`` file) flies, the pilot
+            watching as in the loop's roll-outs; None: the pilot flies alone.
+        runtime: what the controller runs on (`orchardnav.eval.runtime.RUNTIMES`); its graph
+            is exported before the timer starts (``export_s``).
 
     Returns:
         ``ticks_per_s`` (control ticks, 30 Hz of simulated flight each), ``flights_per_s``,
         ``wall_s``, ``startup_s`` (joining Ray), ``ticks``, ``flights``, ``workers``, ``backend``,
-        the camera size and the machine.
+        ``export_s``, ``runtime`` (what the controller ran on), the camera size and the machine.
     """
     if flights < 1:
         raise OrchardNavError(f"--flights must be ≥ 1, got {flights}")
@@ -70,8 +76,16 @@ def bench_rollout(workers: int | None = None, backend: str = "local", flights: i
         sim = dataclasses.replace(profile.sim, image_width=image_size, image_height=image_size)
     except ValueError as exc:
         raise OrchardNavError(f"--image-size {image_size}: {exc}") from None
-    cfg = RolloutConfig(sim=sim, pilot=profile.pilot, record=record)
-    specs = bench_specs(flights, seed)
+    cfg = RolloutConfig(sim=sim, pilot=profile.pilot, record=record, runtime=runtime)
+    run = None
+    if controller is not None:
+        run = str(Path(controller).resolve())
+        if not Path(run).exists():
+            raise OrchardNavError(f"{controller}: no such controller run folder or .onnx file")
+    start = time.perf_counter()
+    flown_as([run] if run else [], runtime, (image_size, image_size))  # the export, untimed
+    export = time.perf_counter() - start
+    specs = bench_specs(flights, seed, run)
     with tempfile.TemporaryDirectory(prefix="orchardnav-bench-") as out:
         start = time.perf_counter()
         results = run_flights(specs, cfg, Path(out), workers=chosen, progress=False)
@@ -88,6 +102,9 @@ def bench_rollout(workers: int | None = None, backend: str = "local", flights: i
         "backend": chosen.kind,
         "address": chosen.address,
         "record": record,
+        "controller": run,
+        "runtime": results[0].metrics.get("runtime", "none") if run else "none",
+        "export_s": round(export, 2),
         "image_hw": [cfg.sim.image_height, cfg.sim.image_width],
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
     }

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from orchardnav.cli.flags import ADDRESS, BACKEND, WORKERS_HELP
+from orchardnav.cli.flags import ADDRESS, BACKEND, RUNTIME, WORKERS_HELP
 from orchardnav.errors import OrchardNavError
 
 app = typer.Typer(help="Benchmarks printing JSON.", no_args_is_help=True)
@@ -138,12 +138,15 @@ def rollout(
     image_size: int = typer.Option(32, help="Camera side, px (tiny profile: 32, quick: 96)."),
     record: bool = typer.Option(True, help="Record every tick into the flights' datasets, as the loop does."),
     seed: int = typer.Option(0, help="Seeds the flights."),
+    controller: Path | None = typer.Option(
+        None, help="A trained controller's run folder flies, the pilot watching (default: the pilot flies)."),
+    runtime: str = RUNTIME.default,
 ) -> None:
-    """Roll-out throughput: ticks/s and flights/s of short simulated-pilot flights on a backend."""
+    """Roll-out throughput: ticks/s and flights/s of short simulated flights on a backend."""
     from orchardnav.bench.rollout import bench_rollout
 
     emit(bench_rollout(workers=workers, backend=backend, flights=flights, address=address, record=record,
-                       image_size=image_size, seed=seed), as_json)
+                       image_size=image_size, seed=seed, controller=controller, runtime=runtime), as_json)
 
 
 @app.command("latency")

@@ -18,6 +18,7 @@ from orchardnav.cli.dagger import CAMERA, PAPER_POLICY, PILOT, PROFILE_STYLE, ch
 from orchardnav.cli.flags import (
     ADDRESS,
     BACKEND,
+    RUNTIME,
     WORKERS_HELP,
     FlagStyle,
     build_config,
@@ -49,7 +50,7 @@ def _fly(kw: dict[str, Any], values: dict[str, dict[str, Any]]) -> None:
     sim = build_config(SimConfig, None, values["sim"], style=CAMERA_STYLE)
     doc = evaluate(kw["controller"], kw["out"], conditions, rows=ints(kw["rows"], "--rows"),
                    flights_per_row=kw["flights"], watch=kw["watch"], seed=kw["seed"],
-                   rollout=RolloutConfig(sim=sim, record=False), workers=backend)
+                   rollout=RolloutConfig(sim=sim, record=False, runtime=kw["runtime"]), workers=backend)
     typer.echo(json.dumps(doc["rollouts"], indent=1))
     typer.echo(f"results: {Path(kw['out']).resolve()}")
 
@@ -68,6 +69,7 @@ app.command("fly")(command_with_configs(
         param("workers", int | None, typer.Option(None, help=WORKERS_HELP)),
         BACKEND,
         ADDRESS,
+        RUNTIME,
     ],
     _fly,
     "Fly CONTROLLER along rows and write per-flight and pooled metrics and a map per flight.",

@@ -29,8 +29,9 @@ def export(
     command, resize and normalisation inside; checked against torch. --int8 adds a calibrated
     int8 file, its command error and a closed-loop check beside fp32. A report goes to OUT.json."""
     from orchardnav.cli.flags import frame_size
-    from orchardnav.deploy.export import export_onnx, recorded_ticks
+    from orchardnav.deploy.export import recorded_ticks
     from orchardnav.deploy.quantize import closed_loop_check, quantize_int8
+    from orchardnav.models.onnx_export import export_onnx
     from orchardnav.world.conditions import FlightConditions
 
     hw = frame_size(frame)

@@ -223,6 +223,11 @@ ADDRESS = param("address", str | None, typer.Option(
                "default: start a local Ray instance with --workers CPUs."))
 
 
+RUNTIME = param("runtime", str, typer.Option(
+    "auto", help="What the controller flies on: auto (its exported graph on onnxruntime where that is "
+                 "installed, else torch), torch or onnxruntime; ross2013 flies in numpy whatever this says."))
+
+
 def chosen_backend(kind: str, workers: int | None, address: str | None) -> Backend:
     """The `Backend` that ``--backend``, ``--workers`` and ``--address`` name, checked before
     anything is flown: a bad choice, or Ray asked for and not installed, is one error line."""

@@ -12,10 +12,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from orchardnav.deploy.export import CAMERA_HW, export_onnx, exportable, random_ticks
 from orchardnav.deploy.quantize import quantize_int8
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.latency import controller_backend, controller_latency
+from orchardnav.models.onnx_export import CAMERA_HW, export_onnx, exportable, random_ticks
 from orchardnav.models.onnx_runtime import OnnxController
 from orchardnav.models.registry import load_controller
 

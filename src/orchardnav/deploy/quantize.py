@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from orchardnav.deploy.export import commands_of, write_metadata
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.metrics import distance_before_failure
 from orchardnav.eval.rollout import FlightSpec, RolloutConfig, run_flights
+from orchardnav.models.onnx_export import commands_of, write_metadata
 from orchardnav.models.onnx_runtime import OnnxController
 from orchardnav.sim.config import SimConfig
 from orchardnav.world.conditions import FlightConditions

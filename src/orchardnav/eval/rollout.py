@@ -41,7 +41,9 @@ from orchardnav.data.recorder import Recorder
 from orchardnav.data.schema import EpisodeMeta
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.backend import Backend, Workers, as_backend, default_workers
+from orchardnav.eval.latency import controller_backend
 from orchardnav.eval.metrics import flight_metrics
+from orchardnav.eval.runtime import check_runtime, flown_as
 from orchardnav.eval.shipping import (
     FolderCopy,
     ShippedController,
@@ -114,6 +116,12 @@ class RolloutConfig:
     """Record every tick into the flight's shard dataset."""
     codec: str = "jpeg"
     """Frame codec of the shards."""
+    runtime: str = "auto"
+    """What the controller flies on (`orchardnav.eval.runtime.RUNTIMES`): ``auto`` flies a neural
+    controller's exported graph on onnxruntime where it is installed, else torch."""
+
+    def __post_init__(self) -> None:
+        check_runtime(self.runtime)
 
 
 def no_frames() -> np.ndarray:
@@ -225,15 +233,16 @@ def simulated_flier(spec: FlightSpec, cfg: RolloutConfig, env: Any, agent: Any, 
 
 
 def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path,
-             flier: Flier = simulated_flier) -> FlightResult:
-    """Fly one flight in this process (``flier``: who flies it), record it, and write its result files."""
+             flier: Flier = simulated_flier, flown_as: str | None = None) -> FlightResult:
+    """Fly one flight in this process (``flier``: who flies it), record it, and write its result
+    files; ``flown_as``: what flies for ``spec.controller`` (its exported graph: `eval.runtime`)."""
 
     out_dir = Path(out_dir)
     done = load_result(out_dir, spec.key)
     if done is not None:
         return done
     env = _env(cfg.sim)
-    agent = _controller(spec.controller) if spec.controller else None
+    agent = _controller(flown_as or spec.controller) if spec.controller else None
     shard = out_dir / "shards" / spec.key
     result = fly_recorded(spec, cfg, env, agent, shard, spec_doc(spec, out_dir), flier)
     save_result(out_dir, result)
@@ -271,6 +280,8 @@ def fly_recorded(spec: FlightSpec, cfg: RolloutConfig, env: Any, agent: Any, sha
             metrics.update(intervention_rate=None, interventions=0, interventions_per_100m=None)
         takeovers, frames = takeover_record(flight)
         metrics.update(time_s=flight.time, row=flight.row, takeovers=takeovers)
+        if agent is not None:
+            metrics["runtime"] = controller_backend(agent)
         if rec is not None and rec.episode_id is not None:
             rec.end_episode(extra={k: metrics[k] for k in ("outcome", "distance_m", "interventions")})
     finally:
@@ -435,11 +446,11 @@ def _init_actor() -> None:
     torch.set_num_threads(1)
 
 
-def _work(args: tuple[FlightSpec, RolloutConfig, str, int]) -> FlightResult:
-    spec, cfg, out_dir, parent_pid = args
+def _work(args: tuple[FlightSpec, RolloutConfig, str, int, str | None]) -> FlightResult:
+    spec, cfg, out_dir, parent_pid, flown = args
     if os.getppid() != parent_pid:  # orphaned (no parent-death signal on this OS): write nothing
         os._exit(1)
-    return fly_spec(spec, cfg, Path(out_dir))
+    return fly_spec(spec, cfg, Path(out_dir), flown_as=flown)
 
 
 def _done(result: FlightResult, bar: Any) -> None:
@@ -514,14 +525,17 @@ def run_flights(
         _done(r, bar)
 
     try:
+        # what each controller flies as (its exported graph), made once here for every worker
+        flown = flown_as([s.controller for s in todo if s.controller], cfg.runtime,
+                         (cfg.sim.image_height, cfg.sim.image_width))
         if todo and (flier is not None or processes == 1 or (processes is not None and len(todo) == 1)):
             with one_torch_thread():  # as in a worker: the same numbers whoever flies it
                 for s in todo:
-                    landed(fly_spec(s, cfg, out_dir, flier or simulated_flier))
+                    landed(fly_spec(s, cfg, out_dir, flier or simulated_flier, flown.get(s.controller or "")))
         elif todo and processes is not None:
-            _fly_in_processes(todo, cfg, out_dir, processes, landed)
+            _fly_in_processes(todo, cfg, out_dir, processes, landed, flown)
         elif todo:  # a Ray backend: every flight on an actor, even one
-            _fly_on_ray(todo, cfg, out_dir, backend, landed)
+            _fly_on_ray(todo, cfg, out_dir, backend, landed, flown)
     except BrokenProcessPool as exc:
         raise OrchardNavError(
             f"{out_dir}: a flight's worker process died ({exc}); the flights that landed are kept, "
@@ -533,15 +547,17 @@ def run_flights(
 
 
 def _fly_in_processes(todo: list[FlightSpec], cfg: RolloutConfig, out_dir: Path, workers: int,
-                      landed: Callable[[FlightResult], None]) -> None:
-    """Fly ``todo`` in a spawn pool of ``workers`` processes; ``landed`` gets each result as it lands."""
+                      landed: Callable[[FlightResult], None], flown: dict[str, str]) -> None:
+    """Fly ``todo`` in a spawn pool of ``workers`` processes; ``landed`` gets each result as it
+    lands; ``flown``: what each controller flies as (`eval.runtime.flown_as`)."""
     # An executor, not multiprocessing.Pool: a Pool whose worker is killed replaces it and
     # waits for the lost flight forever; the executor raises BrokenProcessPool.
     ctx = mp.get_context("spawn")
     me = os.getpid()
     with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_init_worker,
                              initargs=(me,)) as pool:
-        futures = [pool.submit(_work, (s, cfg, str(out_dir), me)) for s in todo]
+        futures = [pool.submit(_work, (s, cfg, str(out_dir), me, flown.get(s.controller or "")))
+                   for s in todo]
         try:
             for future in as_completed(futures):
                 landed(future.result())
@@ -551,16 +567,17 @@ def _fly_in_processes(todo: list[FlightSpec], cfg: RolloutConfig, out_dir: Path,
 
 
 def _fly_on_ray(todo: list[FlightSpec], cfg: RolloutConfig, out_dir: Path, backend: Backend,
-                landed: Callable[[FlightResult], None]) -> None:
-    """Fly ``todo`` on Ray actors (`fly_shipped`), writing each flight here as it lands (`land`)."""
+                landed: Callable[[FlightResult], None], flown: dict[str, str]) -> None:
+    """Fly ``todo`` on Ray actors (`fly_shipped`), writing each flight here as it lands (`land`);
+    each controller goes as the files of what it flies as (``flown``)."""
     # Imported here: Ray is an optional extra, imported only when a Ray backend is asked for.
     from orchardnav.eval.ray_pool import RayPool, WorkerLost, cluster_cpus, connect
 
     connect(backend)
     with RayPool(backend, min(backend.workers or cluster_cpus(), len(todo)), initializer=_init_actor) as pool:
         # Each controller's files go to the object store once, whatever the number of flights.
-        shipped = {run: pool.put(ship_controller(run)) for run in dict.fromkeys(s.controller for s in todo)
-                   if run}
+        shipped = {run: pool.put(ship_controller(flown.get(run, run)))
+                   for run in dict.fromkeys(s.controller for s in todo) if run}
         for s in todo:
             pool.submit(fly_shipped, s, cfg, spec_doc(s, out_dir), shipped.get(s.controller or ""))
         try:

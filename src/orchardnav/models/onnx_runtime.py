@@ -1,7 +1,7 @@
 """An exported controller (``orchardnav export``) flown through onnxruntime, as a `Controller`.
 
 The ONNX file holds the whole controller from the camera frame to the command
-(`orchardnav.deploy.graph`), so every path that flies a run folder flies the file too
+(`orchardnav.models.onnx_graph`), so every path that flies a run folder flies the file too
 (`orchardnav.models.registry.load_controller` takes either). Its metadata (`META_PREFIX` keys)
 name the model it came from, the frame size and the precision.
 """

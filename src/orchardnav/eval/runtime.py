@@ -1,0 +1,100 @@
+"""What a roll-out flies: a trained controller in torch, or its exported graph on onnxruntime.
+
+At batch 1 on a CPU the exported graph (`orchardnav.models.onnx_export`) computes the same
+command as torch (within `FP32_TOLERANCE`, checked at export) in a fraction of the time: the
+VAE controller's tick at 96 px drops from 2.4 to 0.45 ms, DroNet's from 3.2 to 0.40 ms on the
+2-core machine of `docs/scaling.md`. So with ``auto`` (the default) every flight flies the graph
+wherever onnxruntime is installed (the ``deploy`` extra), and torch elsewhere.
+
+The graph is exported once, by the process that plans the flights, into the run folder as
+``flight-<H>x<W>.onnx`` for the camera's size, and exported again when the run's weights are
+newer than it. Ross 2013 (numpy features) has no graph and flies as its run folder does.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import warnings
+from collections.abc import Iterable
+from pathlib import Path
+
+from orchardnav.errors import OrchardNavError
+from orchardnav.models.checkpoint import WEIGHTS_FILE
+from orchardnav.models.onnx_runtime import is_onnx_file
+
+RUNTIMES = ("auto", "torch", "onnxruntime")
+"""``auto``: onnxruntime where it is installed and the controller exports, else torch;
+``torch``: the run folder as trained; ``onnxruntime``: the exported graph, or an error."""
+CHECK_FRAMES = 4
+"""Random frames a flight graph is checked on against torch when it is exported."""
+DEPLOY_EXTRA = "pip install 'orchardnav[deploy]'"
+"""What installs onnxruntime and the exporter."""
+
+
+def check_runtime(runtime: str) -> str:
+    """``runtime`` if it is one of `RUNTIMES`, else a clear error."""
+    if runtime not in RUNTIMES:
+        raise OrchardNavError(f"runtime must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
+    return runtime
+
+
+def onnxruntime_installed() -> bool:
+    """True where onnxruntime and the exporter (onnx, onnxscript) import."""
+    return all(importlib.util.find_spec(m) is not None for m in ("onnxruntime", "onnx", "onnxscript"))
+
+
+def flight_graph(run_dir: str | Path, frame_hw: tuple[int, int]) -> Path:
+    """Where the graph a flight at camera size ``frame_hw`` (height, width px) flies is kept."""
+    h, w = frame_hw
+    return Path(run_dir) / f"flight-{h}x{w}.onnx"
+
+
+def _fresh(graph: Path, run_dir: Path) -> bool:
+    weights = run_dir / WEIGHTS_FILE
+    return (graph.is_file() and weights.is_file()
+            and os.stat(graph).st_mtime_ns >= os.stat(weights).st_mtime_ns)
+
+
+def flown_as(runs: Iterable[str], runtime: str, frame_hw: tuple[int, int]) -> dict[str, str]:
+    """The path each controller flies as: its exported graph, or itself.
+
+    Args:
+        runs: controllers' run folders (or ``.onnx`` files, which fly as they are).
+        runtime: one of `RUNTIMES`.
+        frame_hw: the camera's (height, width), px: the graph takes frames of that size.
+
+    Returns:
+        ``{run: path}``: ``flight_graph(run, frame_hw)``, exported here if missing or older
+        than the run's weights, for a VAE controller or DroNet run under ``auto`` (with
+        onnxruntime installed) or ``onnxruntime``; else ``run``.
+    """
+    check_runtime(runtime)
+    out: dict[str, str] = {}
+    for run in dict.fromkeys(runs):
+        out[run] = run
+        if runtime == "torch" or is_onnx_file(run):
+            continue
+        if not onnxruntime_installed():
+            if runtime == "onnxruntime":
+                raise OrchardNavError(
+                    f"runtime onnxruntime needs onnxruntime, onnx and onnxscript: {DEPLOY_EXTRA}")
+            continue
+        from orchardnav.models.onnx_export import export_onnx, exportable, random_ticks
+        from orchardnav.models.registry import load_controller
+
+        graph = flight_graph(run, frame_hw)
+        if _fresh(graph, Path(run)):
+            out[run] = str(graph)
+            continue
+        if not exportable(load_controller(run)):
+            continue  # ross2013: numpy, no graph
+        try:
+            export_onnx(run, graph, frame_hw=frame_hw, check=random_ticks(CHECK_FRAMES, frame_hw))
+        except OrchardNavError as exc:
+            if runtime == "onnxruntime":
+                raise
+            warnings.warn(f"{run}: flying in torch, the export failed ({exc})", stacklevel=2)
+            continue
+        out[run] = str(graph)
+    return out
