@@ -10,10 +10,18 @@ from pathlib import Path
 import pytest
 
 from orchardnav.errors import OrchardNavError
+from orchardnav.imitation import get_profile
 from orchardnav.models.keras_dronet import WEIGHTS_ENV
 from orchardnav.report.document import REPORT_JSON, REPORT_MD, claims
 from orchardnav.report.plan import section_specs, sections
-from orchardnav.report.profile import PRETRAINED, ReproduceProfile, get_reproduce_profile, tiny_reproduce
+from orchardnav.report.profile import (
+    PRETRAINED,
+    REPRODUCE_QUICK_DRONET_EPOCHS,
+    REPRODUCE_QUICK_VAE_EPOCHS,
+    ReproduceProfile,
+    get_reproduce_profile,
+    tiny_reproduce,
+)
 from orchardnav.report.run import DEMOS_DIR, ORDER_FILE, run_reproduce, seed_dir
 
 WEIGHTS = Path(
@@ -154,6 +162,17 @@ def test_every_controller_flies_the_same_evaluation_flights(tmp_path) -> None:
     slow = section_specs(profile, 0, "speeds", "0.6", "vae", tmp_path)
     assert [s.conditions.replace(speed=0.6) for s in fast] == [s.conditions for s in slow]
     assert all("dronet-pretrained" not in c for e, _, c in sections(profile) if e != "distance")
+
+
+def test_the_quick_reproduction_is_the_quick_loop_with_its_two_network_fits_cut() -> None:
+    loop = get_reproduce_profile("quick").loop
+    quick = get_profile("quick")
+    assert loop.vae.trainer.epochs == REPRODUCE_QUICK_VAE_EPOCHS < quick.vae.trainer.epochs
+    assert loop.dronet.trainer.epochs == REPRODUCE_QUICK_DRONET_EPOCHS < quick.dronet.trainer.epochs
+    assert (loop.rollout_flights_per_row, loop.eval_flights, loop.eval_flights_per_row) == (3, 0, 0)
+    same = {k: getattr(quick, k) for k in ("vae", "dronet", "rollout_flights_per_row", "eval_flights",
+                                           "eval_flights_per_row")}
+    assert dataclasses.replace(loop, **same) == quick
 
 
 @pytest.mark.parametrize(

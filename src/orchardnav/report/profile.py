@@ -149,11 +149,28 @@ def standard_reproduce() -> ReproduceProfile:
                             orchard_flights_per_row=1)
 
 
+REPRODUCE_QUICK_VAE_EPOCHS = 20
+"""Epochs of the VAE's fit in the quick reproduction (the quick loop's: 30)."""
+REPRODUCE_QUICK_DRONET_EPOCHS = 7
+"""Epochs of each DroNet fit in the quick reproduction (the quick loop's: 10). Both fits are cut
+to about two thirds of the quick loop's, so that the whole report fits an hour on a 2-core CPU
+(`docs/reproduce.md`, *Time*)."""
+
+
 def quick_reproduce() -> ReproduceProfile:
     """The quick loop (20 m rows, 96 px) with three training flights per row and iteration
-    (18 per iteration: `docs/reproduce.md` gives the power), the paper's evaluation flights,
-    and the unseen orchards' rows cut to 40 m."""
-    return ReproduceProfile(name="quick", loop=reproduce_loop(quick_profile(), 3),
+    (18 per iteration: `docs/reproduce.md` gives the power), its VAE and DroNet fits cut to
+    `REPRODUCE_QUICK_VAE_EPOCHS` and `REPRODUCE_QUICK_DRONET_EPOCHS`, the paper's evaluation
+    flights, and the unseen orchards' rows cut to 40 m."""
+    quick = quick_profile()
+    loop = dataclasses.replace(
+        quick,
+        vae=dataclasses.replace(quick.vae, trainer=dataclasses.replace(
+            quick.vae.trainer, epochs=REPRODUCE_QUICK_VAE_EPOCHS)),
+        dronet=dataclasses.replace(quick.dronet, trainer=dataclasses.replace(
+            quick.dronet.trainer, epochs=REPRODUCE_QUICK_DRONET_EPOCHS)),
+    )
+    return ReproduceProfile(name="quick", loop=reproduce_loop(loop, 3),
                             orchard_row_length=40.0, latency_iterations=100, histogram_ticks=1500)
 
 
