@@ -84,6 +84,19 @@ def test_without_onnxruntime_auto_flies_torch_and_onnxruntime_says_what_to_insta
         rt.flown_as([run], "onnxruntime", HW)
 
 
+def test_a_run_folder_it_cannot_write_in_flies_torch_under_auto(monkeypatch, tmp_path):
+    run = str(_vae_run(tmp_path / "vae"))
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied", str(rt.flight_graph(run, HW)))
+
+    monkeypatch.setattr("orchardnav.models.onnx_export.export_onnx", refuse)
+    with pytest.warns(UserWarning, match="flying in torch"):
+        assert rt.flown_as([run], "auto", HW) == {run: run}
+    with pytest.raises(OrchardNavError, match="cannot export its flight graph"):
+        rt.flown_as([run], "onnxruntime", HW)
+
+
 def test_an_unknown_runtime_is_refused():
     with pytest.raises(OrchardNavError, match="runtime must be one of"):
         RolloutConfig(runtime="tensorrt")

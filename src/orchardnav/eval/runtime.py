@@ -91,9 +91,9 @@ def flown_as(runs: Iterable[str], runtime: str, frame_hw: tuple[int, int]) -> di
             continue  # ross2013: numpy, no graph
         try:
             export_onnx(run, graph, frame_hw=frame_hw, check=random_ticks(CHECK_FRAMES, frame_hw))
-        except OrchardNavError as exc:
+        except (OrchardNavError, OSError) as exc:  # OSError: a run folder we may not write in
             if runtime == "onnxruntime":
-                raise
+                raise OrchardNavError(f"{run}: cannot export its flight graph ({exc})") from exc
             warnings.warn(f"{run}: flying in torch, the export failed ({exc})", stacklevel=2)
             continue
         out[run] = str(graph)
