@@ -2,13 +2,16 @@
 
 Refits iteration 0 of a finished VAE loop (``orchardnav dagger`` or one loop of ``orchardnav
 reproduce``: its VAE, then the policy) with the VAE under ``--amp`` (bfloat16 by default) and
-every other setting and seed the same, then flies both iteration-0 policies on the same
-flights, the pilot watching, and compares them flight by flight.
+every other setting and seed the same, then flies both iteration-0 policies, the loop's and the
+refit's, on the same flights, the pilot watching, and compares them flight by flight. With
+``--vae-epochs N`` both VAEs are refitted for N epochs, one in float32 (``amp: off``) and one
+under ``--amp``: a shorter check where bfloat16 is emulated.
 
     .venv/bin/python scripts/amp_loop_check.py runs/reproduce-quick2/seed_0/vae runs/amp-check
 
 On a CPU without native bfloat16 torch emulates it: the numbers are bfloat16's, the speed is
-not. Writes ``OUT/summary.json``; rerun to continue (each step is kept).
+not (about 11 times slower than float32 on the quick VAE on an AVX2 CPU). Writes
+``OUT/summary.json``; rerun to continue (each step is kept).
 """
 
 from __future__ import annotations
@@ -44,39 +47,46 @@ def main() -> None:
     ap.add_argument("--flights-per-row", type=int, default=3)
     ap.add_argument("--rows", default="0,1,2,3,4,5,6,7", help="training rows 0-5 and unseen rows 6, 7")
     ap.add_argument("--seed", type=int, default=500, help="seeds the comparison flights")
+    ap.add_argument("--vae-epochs", type=int, default=None,
+                    help="refit both VAEs, float32 and --amp, for this many epochs (default: the loop's own)")
     args = ap.parse_args()
 
     profile = load_yaml(DaggerProfile, args.loop / PROFILE_FILE)
     if profile.controller != "vae":
         raise SystemExit(f"{args.loop}: a {profile.controller} loop; the check refits a VAE loop")
-    refit = dataclasses.replace(profile, vae=dataclasses.replace(
-        profile.vae, trainer=dataclasses.replace(profile.vae.trainer, amp=args.amp)))
-    work = args.out / "loop"
-    if not (work / DATASET_DIR).is_dir():
-        work.mkdir(parents=True, exist_ok=True)
-        shutil.copytree(args.loop / DATASET_DIR, work / f".{DATASET_DIR}.tmp", dirs_exist_ok=True)
-        (work / f".{DATASET_DIR}.tmp").rename(work / DATASET_DIR)
-    start = time.perf_counter()
-    policy = fit(refit, 0, work)
-    fit_s = time.perf_counter() - start
+    epochs = args.vae_epochs or profile.vae.trainer.epochs
+    a, b = "fp32", args.amp
+    arms = {b: args.out / "loop"}
+    if args.vae_epochs:
+        arms = {a: args.out / "loop-fp32", **arms}
+    policies = {a: args.loop / "iter_0" / "policy"}
+    fit_s = {}
+    for name, work in arms.items():
+        refit = dataclasses.replace(profile, vae=dataclasses.replace(profile.vae, trainer=dataclasses.replace(
+            profile.vae.trainer, amp="off" if name == a else args.amp, epochs=epochs)))
+        if not (work / DATASET_DIR).is_dir():
+            work.mkdir(parents=True, exist_ok=True)
+            shutil.copytree(args.loop / DATASET_DIR, work / f".{DATASET_DIR}.tmp", dirs_exist_ok=True)
+            (work / f".{DATASET_DIR}.tmp").rename(work / DATASET_DIR)
+        start = time.perf_counter()
+        policies[name] = fit(refit, 0, work)
+        fit_s[name] = round(time.perf_counter() - start, 1)
 
     rows = [int(r) for r in args.rows.split(",")]
     cfg = rollout_config(profile, record=False)
     docs = {}
-    for name, run in (("fp32", args.loop / "iter_0" / "policy"), (args.amp, policy)):
+    for name, run in policies.items():
         docs[name] = evaluate(run, args.out / "flights" / name, profile.conditions, rows=rows,
                               flights_per_row=args.flights_per_row, seed=args.seed, rollout=cfg,
                               progress=False)
     rates = {k: [f["intervention_rate"] for f in d["flights"]] for k, d in docs.items()}
     dist = {k: [distance_before_failure(f) for f in d["flights"]] for k, d in docs.items()}
-    a, b = "fp32", args.amp
     diff = np.subtract(rates[b], rates[a])
     summary = {
-        "loop": str(args.loop), "amp": args.amp, "refit_s": round(fit_s, 1), "flights": len(rates[a]),
-        "vae_losses": {a: _last_losses(args.loop / "iter_0" / "vae"),
-                       b: _last_losses(work / "iter_0" / "vae")},
-        "policy_losses": {a: _last_losses(args.loop / "iter_0" / "policy"),
-                          b: _last_losses(work / "iter_0" / "policy")},
+        "loop": str(args.loop), "amp": args.amp, "vae_epochs": epochs, "refit_s": fit_s,
+        "flights": len(rates[a]),
+        "vae_losses": {k: _last_losses(p.parent / "vae") for k, p in policies.items()},
+        "policy_losses": {k: _last_losses(p) for k, p in policies.items()},
         "intervention_rate_mean": {k: float(np.mean(v)) for k, v in rates.items()},
         "distance_before_failure_m_mean": {k: float(np.mean(v)) for k, v in dist.items()},
         "paired_rate_difference_mean": float(diff.mean()),
