@@ -233,16 +233,16 @@ def simulated_flier(spec: FlightSpec, cfg: RolloutConfig, env: Any, agent: Any, 
 
 
 def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path,
-             flier: Flier = simulated_flier, flown_as: str | None = None) -> FlightResult:
+             flier: Flier = simulated_flier, fly_as: str | None = None) -> FlightResult:
     """Fly one flight in this process (``flier``: who flies it), record it, and write its result
-    files; ``flown_as``: what flies for ``spec.controller`` (its exported graph: `eval.runtime`)."""
+    files; ``fly_as``: what flies for ``spec.controller`` (its exported graph: `eval.runtime`)."""
 
     out_dir = Path(out_dir)
     done = load_result(out_dir, spec.key)
     if done is not None:
         return done
     env = _env(cfg.sim)
-    agent = _controller(flown_as or spec.controller) if spec.controller else None
+    agent = _controller(fly_as or spec.controller) if spec.controller else None
     shard = out_dir / "shards" / spec.key
     result = fly_recorded(spec, cfg, env, agent, shard, spec_doc(spec, out_dir), flier)
     save_result(out_dir, result)
@@ -450,7 +450,7 @@ def _work(args: tuple[FlightSpec, RolloutConfig, str, int, str | None]) -> Fligh
     spec, cfg, out_dir, parent_pid, flown = args
     if os.getppid() != parent_pid:  # orphaned (no parent-death signal on this OS): write nothing
         os._exit(1)
-    return fly_spec(spec, cfg, Path(out_dir), flown_as=flown)
+    return fly_spec(spec, cfg, Path(out_dir), fly_as=flown)
 
 
 def _done(result: FlightResult, bar: Any) -> None:
