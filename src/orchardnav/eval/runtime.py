@@ -70,19 +70,19 @@ def flown_as(runs: Iterable[str], runtime: str, frame_hw: tuple[int, int]) -> di
         onnxruntime installed) or ``onnxruntime``; else ``run``.
     """
     check_runtime(runtime)
-    out: dict[str, str] = {}
-    for run in dict.fromkeys(runs):
-        out[run] = run
-        if runtime == "torch" or is_onnx_file(run):
-            continue
-        if not onnxruntime_installed():
-            if runtime == "onnxruntime":
-                raise OrchardNavError(
-                    f"runtime onnxruntime needs onnxruntime, onnx and onnxscript: {DEPLOY_EXTRA}")
-            continue
-        from orchardnav.models.onnx_export import export_onnx, exportable, random_ticks
-        from orchardnav.models.registry import load_controller
+    out = {run: run for run in runs}
+    to_export = [run for run in out if not is_onnx_file(run)] if runtime != "torch" else []
+    if not to_export:
+        return out
+    if not onnxruntime_installed():
+        if runtime == "onnxruntime":
+            raise OrchardNavError(
+                f"runtime onnxruntime needs onnxruntime, onnx and onnxscript: {DEPLOY_EXTRA}")
+        return out
+    from orchardnav.models.onnx_export import export_onnx, exportable, random_ticks
+    from orchardnav.models.registry import load_controller
 
+    for run in to_export:
         graph = flight_graph(run, frame_hw)
         if _fresh(graph, Path(run)):
             out[run] = str(graph)
