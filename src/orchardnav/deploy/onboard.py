@@ -52,6 +52,7 @@ from orchardnav.deploy.watchdog import (
 )
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, MAX_YAW_RATE_DEG, OBS_IMAGE, OBS_STATE, PILOT
+from orchardnav.pacing import Pacer
 from orchardnav.tick import Tick
 
 AGENT_COMMAND = "agent_command"
@@ -180,14 +181,12 @@ class OnboardLoop:
         armed = bool(hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         return self.autopilot.mode_name(int(hb.custom_mode)), armed
 
-    def _state(self) -> np.ndarray:
-        att = self.link.telemetry.get("ATTITUDE")
-        pos = self.link.telemetry.get("LOCAL_POSITION_NED")
+    @staticmethod
+    def _state(att: Any, pos: Any) -> np.ndarray:
+        """The policy state (6,) from this tick's ATTITUDE and LOCAL_POSITION_NED."""
         return F.policy_state(att.roll, att.pitch, att.yaw, att.yawspeed, (pos.vx, pos.vy, pos.vz), pos.z)
 
-    def _send(self, yaw_rate_flu: float, speed: float, z_hold: float) -> None:
-        att = self.link.telemetry.get("ATTITUDE")
-        pos = self.link.telemetry.get("LOCAL_POSITION_NED")
+    def _send(self, att: Any, pos: Any, yaw_rate_flu: float, speed: float, z_hold: float) -> None:
         sp = self.autopilot.setpoint(float(att.yaw), speed, z_hold, float(pos.z), yaw_rate_flu)
         t = self.link.target
         self.link.mav.set_position_target_local_ned_send(
@@ -198,9 +197,8 @@ class OnboardLoop:
     def run(self) -> OnboardSummary:
         """Fly until stopped; returns the summary (the episode is ended whatever happens)."""
         c, s, link = self.cfg, self.summary, self.link
-        period = 1.0 / c.rate_hz
-        self._start = start = time.monotonic()
-        next_t = start
+        pacer = Pacer(1.0 / c.rate_hz)
+        self._start = start = pacer.due
         verdict = Verdict(FLY)
         last_who, last_mode = "", ""
         z_hold: float | None = None if c.height is None else -c.height
@@ -240,7 +238,7 @@ class OnboardLoop:
                 s.ticks += 1
                 if v.action == STOP:
                     s.stop_ticks += 1
-                    next_t = self._sleep(next_t, period)
+                    pacer.tick()
                     continue
                 mode, armed = self._mode()
                 if mode != last_mode:
@@ -251,9 +249,10 @@ class OnboardLoop:
                 if flew and not armed:
                     s.outcome = "disarmed"
                     break
-                state = self._state()
+                att, pos = link.telemetry.get("ATTITUDE"), link.telemetry.get("LOCAL_POSITION_NED")
+                state = self._state(att, pos)
                 if z_hold is None and armed:
-                    z_hold = float(link.telemetry.get("LOCAL_POSITION_NED").z)
+                    z_hold = float(pos.z)
                 rc = link.telemetry.get("RC_CHANNELS")
                 rc_value = getattr(rc, f"chan{c.rc_channel}_raw", None) if (rc and c.rc_channel) else None
                 who = who_flies(mode, self.autopilot.agent_mode, rc_value,
@@ -280,10 +279,10 @@ class OnboardLoop:
                         self._event(f"watchdog: hold ({v.reason})")
                 if z_hold is not None:
                     if v.action == FLY:
-                        self._send(math.radians(MAX_YAW_RATE_DEG) * command, c.speed, z_hold)
+                        self._send(att, pos, math.radians(MAX_YAW_RATE_DEG) * command, c.speed, z_hold)
                     else:
                         s.hold_ticks += 1
-                        self._send(0.0, 0.0, z_hold)
+                        self._send(att, pos, 0.0, 0.0, z_hold)
                     if streaming_since is None:
                         streaming_since = now
                 streamed = 0.0 if streaming_since is None else now - streaming_since
@@ -296,25 +295,16 @@ class OnboardLoop:
                     s.agent_ticks += who == AGENT
                     s.pilot_ticks += who == PILOT
                 if self.recorder is not None and flying and new_frame and v.action == FLY:
-                    measured = -float(link.telemetry.get("ATTITUDE").yawspeed)  # FRD → FLU
+                    measured = -float(att.yawspeed)  # FRD → FLU
                     pcmd = pilot_command(measured) if who == PILOT else math.nan
                     flown = command if who == AGENT else pcmd
                     self.recorder.append(Tick(latest[1], latest[0], state, flown, who, pcmd),
                                          extra={AGENT_COMMAND: command})
                     s.recorded += 1
-                next_t = self._sleep(next_t, period)
+                pacer.tick()
         finally:
             self._finish()
         return s
-
-    def _sleep(self, next_t: float, period: float) -> float:
-        next_t += period
-        delay = next_t - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        elif delay < -1.0:
-            next_t = time.monotonic()
-        return next_t
 
     def _finish(self) -> None:
         """Hand the vehicle back (hold mode) if the agent had it, and end the episode."""

@@ -44,6 +44,7 @@ from orchardnav.deploy import frames as F
 from orchardnav.deploy.autopilot import px4_custom_mode, px4_mode_name
 from orchardnav.deploy.camera import FrameServer
 from orchardnav.deploy.link import MavLink, mav
+from orchardnav.pacing import Pacer
 from orchardnav.pilot.shared_control import PilotConfig, SimulatedPilot
 from orchardnav.sim.config import SimConfig
 from orchardnav.sim.env import OrchardRowEnv
@@ -450,16 +451,11 @@ class SimVehicle:
 
     def serve(self, should_stop: Callable[[], bool] = lambda: False, max_time_s: float | None = None) -> None:
         """Tick in real time at the control rate until ``should_stop()`` or ``max_time_s``."""
-        dt = self.cfg.ctrl_dt
-        start = next_t = time.monotonic()
-        while not should_stop() and (max_time_s is None or next_t - start < max_time_s):
+        pacer = Pacer(self.cfg.ctrl_dt)
+        start = pacer.due
+        while not should_stop() and (max_time_s is None or pacer.due - start < max_time_s):
             self.tick(time.monotonic())
-            next_t += dt
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -1.0:
-                next_t = time.monotonic()  # fell behind by a second: start pacing again
+            pacer.tick()
 
     def close(self) -> None:
         """Close the link, the camera stream and the simulator."""

@@ -35,6 +35,7 @@ from orchardnav.data.recorder import Recorder
 from orchardnav.data.schema import EpisodeMeta
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, OBS_IMAGE, OBS_STATE, PILOT
+from orchardnav.pacing import Pacer
 from orchardnav.pilot.fit import ROW_COLUMNS
 from orchardnav.pilot.human import GamepadMap, HumanPilot, PilotInput
 from orchardnav.pilot.intervention import RULE_COLLISION, InterventionConfig, unsafe_reasons
@@ -67,11 +68,12 @@ TRAIL_EVERY = 3
 
 
 class TickClock:
-    """Keeps control ticks on the wall clock's schedule and measures how well it does.
+    """Keeps control ticks on the wall clock's schedule (a `Pacer`) and measures how well it does.
 
     Tick k of a stretch is due at start + k·dt. `wait` sleeps until the next is due; late, it
     does not sleep, unless it is more than ``max_lag_s`` behind: then the schedule starts again
-    from now. Not ``realtime``: nothing waits (tests, screenshots) and there is no factor.
+    from now. Pauses are left out of the real-time factor. Not ``realtime``: nothing waits
+    (tests, screenshots) and there is no factor.
 
     Args:
         dt: control period, s.
@@ -90,12 +92,13 @@ class TickClock:
             raise ValueError(f"dt must be > 0, got {dt}")
         self.dt, self.realtime, self.max_lag_s, self.span_s = dt, realtime, max_lag_s, span_s
         self._clock, self._sleep = clock, sleep
+        self._pacer = Pacer(dt, max_lag_s, clock, sleep)
         self.start()
 
     def start(self) -> None:
         """A new flight: the first tick is due now."""
         now = self._clock()
-        self._next = now
+        self._pacer.restart()
         self._sim = 0.0
         self._flying_wall = 0.0
         self._since = now
@@ -106,24 +109,19 @@ class TickClock:
         """One tick was flown: the next is due one period after this one was."""
         now = self._clock()
         self._sim += self.dt
-        self._next += self.dt
+        self._pacer.advance()
         self._hist.append((now, self._sim))
         while len(self._hist) > 2 and now - self._hist[1][0] >= self.span_s:
             self._hist.popleft()
 
     def late(self) -> bool:
         """The next tick is already due (so this one is not drawn)."""
-        return self.realtime and self._clock() > self._next
+        return self.realtime and self._pacer.late()
 
     def wait(self) -> None:
         """Until the next tick is due (at once when late; restarting the schedule when far behind)."""
-        if not self.realtime:
-            return
-        now = self._clock()
-        if self._next > now:
-            self._sleep(self._next - now)
-        elif now - self._next > self.max_lag_s:
-            self._next = now
+        if self.realtime:
+            self._pacer.wait()
 
     def idle(self) -> None:
         """One frame while paused: a control period of wall time, not counted."""
@@ -140,7 +138,8 @@ class TickClock:
         if self._paused_at is not None:
             now = self._clock()
             self._paused_at = None
-            self._since = self._next = now
+            self._since = now
+            self._pacer.restart()
             self._hist.clear()
 
     @property
