@@ -22,6 +22,7 @@ from orchardnav.report.profile import (
     get_reproduce_profile,
     tiny_reproduce,
 )
+from orchardnav.report.reference import REFERENCE_FILE
 from orchardnav.report.run import DEMOS_DIR, ORDER_FILE, run_reproduce, seed_dir
 
 WEIGHTS = Path(
@@ -45,6 +46,7 @@ SECTIONS = (
     "paper",
     "power",
     "wall_time_min",
+    "reference",
     "figures",
 )
 
@@ -101,8 +103,13 @@ def test_report_json_has_every_section(tiny_report) -> None:
     assert times["total"] > 0
     for name in saved["figures"]:
         assert (workdir / name).stat().st_size > 1000, name
+    ref = saved["reference"]  # the fly-straight reference flew the same places
+    assert ref["intervention_rate"]["n"] == rates["n"]
+    assert set(ref["distance_before_failure"]) == set(dist)
+    assert "fly-straight reference" in times
     text = (workdir / REPORT_MD).read_text()
     assert "Student" in text and "Welch" in text and "34.10" in text and "## Run time" in text
+    assert text.count("fly straight (command 0)") >= 2  # a row of the rates, a column of the distances
 
 
 def test_every_loop_starts_from_the_same_demonstrations(tiny_report) -> None:
@@ -125,6 +132,18 @@ def test_a_finished_workdir_is_not_flown_again(tiny_report) -> None:
     again = run_reproduce(workdir, profile, seeds=1, workers=1, progress=False)
     assert {p: p.stat().st_mtime_ns for p in workdir.rglob("flights/*.json")} == flights
     assert again["intervention_rate"] == doc["intervention_rate"]
+
+
+def test_a_seed_finished_before_its_reference_gets_it_on_a_rerun(tiny_report) -> None:
+    workdir, profile, doc = tiny_report
+    path = seed_dir(workdir, 0) / REFERENCE_FILE
+    kept = json.loads(path.read_text())
+    path.unlink()
+    flights = {p: p.stat().st_mtime_ns for p in workdir.rglob("flights/*.json")}
+    again = run_reproduce(workdir, profile, seeds=1, workers=1, progress=False)
+    assert json.loads(path.read_text()) == kept  # flown again, the same seed: the same flights
+    assert again["reference"] == doc["reference"]
+    assert {p: p.stat().st_mtime_ns for p in workdir.rglob("flights/*.json")} == flights
 
 
 def test_another_profile_is_refused(tiny_report) -> None:

@@ -20,6 +20,9 @@ across seeds of each headline number is reported beside them (`seed_spread`).
   backend and thread count in ``by_backend``;
 * ``command_histograms``: controller → ``bins``, ``pilot``, ``prediction``, ``intersection``;
 * ``failures``: controller → `eval.failures.failure_summary` of its evaluation flights;
+* ``reference``: the fly-straight reference (`report.reference`) pooled over the seeds:
+  ``intervention_rate`` on the last iteration's training flights and ``distance_before_failure``
+  per place, each a `sample_summary`; None unless every seed has flown it;
 * ``seed_spread``: controller → ``final_intervention_rate`` and ``distance_before_failure_m``
   (per seed values, mean, std);
 * ``wall_time_min``: seed → step group (``demonstrations``, ``loop <controller>``,
@@ -53,6 +56,7 @@ from orchardnav.imitation.plan import flight_specs, iteration_dir
 from orchardnav.report.figures import distance_bars, prediction_histograms, rate_boxplot, speed_plot
 from orchardnav.report.plan import PLACES, section_specs, sections
 from orchardnav.report.profile import ReproduceProfile
+from orchardnav.report.reference import REFERENCE_FILE
 from orchardnav.report.run import (
     EVAL_DIR,
     HISTOGRAMS_FILE,
@@ -214,6 +218,7 @@ def build_report(workdir: str | Path, profile: ReproduceProfile, seeds: list[int
         "processing_time_ms": {c: processing_time(latency[c]) for c in flying},
         "command_histograms": {c: _pooled_histogram(hists[c]) for c in trained},
         "failures": {c: failure_summary(evaluated[c]) for c in flying},
+        "reference": pooled_reference(workdir, seeds),
         "seed_spread": _seed_spread(per_seed_rate, per_seed_dist, iterations[-1]),
         "wall_time_min": wall_times(workdir, seeds),
         "power": _power(profile),
@@ -222,6 +227,23 @@ def build_report(workdir: str | Path, profile: ReproduceProfile, seeds: list[int
     }
     doc["claims"] = claims(doc)
     return _clean(doc)
+
+
+def pooled_reference(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
+    """The seeds' fly-straight references (``reference.json``) with their flights pooled; None
+    unless every seed has one."""
+    paths = [seed_dir(workdir, seed) / REFERENCE_FILE for seed in seeds]
+    if not paths or not all(p.is_file() for p in paths):
+        return None
+    refs = [read_json(p) for p in paths]
+    places = list(refs[0]["distance_before_failure"])
+    return {
+        "intervention_rate": sample_summary([v for r in refs for v in r["intervention_rate"]["values"]]),
+        "distance_before_failure": {
+            part: sample_summary([v for r in refs for v in r["distance_before_failure"][part]["values"]])
+            for part in places
+        },
+    }
 
 
 def wall_times(workdir: Path, seeds: list[int]) -> dict[str, dict[str, float]]:

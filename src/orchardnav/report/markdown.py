@@ -6,6 +6,9 @@ from typing import Any
 
 from orchardnav.report.profile import NAMES
 
+STRAIGHT_NAME = "fly straight (command 0), for reference"
+"""The fly-straight reference's name in the tables."""
+
 
 def _pct(v: float | None) -> str:
     return "-" if v is None else f"{100 * v:.1f} %"
@@ -65,13 +68,20 @@ def report_markdown(doc: dict[str, Any]) -> str:
         f"seed). Paper: {paper['final_intervention_rate']}.",
         "",
     ]
-    out += _table(
-        ["controller"] + [f"iteration {it}: mean (95 % CI)" for it in its],
-        [
-            [NAMES.get(c, c)] + [f"{_pct(s['mean'])} ({_ci(s, _pct)}), n = {s['n']}" for s in by.values()]
-            for c, by in rate.items()
-        ],
-    )
+    ref = doc.get("reference")
+    rate_rows = [
+        [NAMES.get(c, c)] + [f"{_pct(s['mean'])} ({_ci(s, _pct)}), n = {s['n']}" for s in by.values()]
+        for c, by in rate.items()
+    ]
+    if ref:
+        s = ref["intervention_rate"]
+        rate_rows.append([STRAIGHT_NAME] + ["-"] * (len(its) - 1)
+                         + [f"{_pct(s['mean'])} ({_ci(s, _pct)}), n = {s['n']}"])
+    out += _table(["controller"] + [f"iteration {it}: mean (95 % CI)" for it in its], rate_rows)
+    if ref:
+        out += ["", f"{STRAIGHT_NAME}: a controller that never steers, on the last iteration's "
+                "flights with the same pilot watching. Where it does nearly as well, the rows hardly "
+                "ask for steering and the rates cannot separate the controllers."]
     if doc["ttests"]:
         out += [
             "",
@@ -121,14 +131,17 @@ def report_markdown(doc: dict[str, Any]) -> str:
     ]
     dist = doc["distance_before_failure"]
     ctrls = doc["controllers"]
+    ref_dist = ref["distance_before_failure"] if ref else None
     out += _table(
-        ["place"] + [NAMES.get(c, c) for c in ctrls],
+        ["place"] + [NAMES.get(c, c) for c in ctrls] + ([STRAIGHT_NAME] if ref_dist else []),
         [
             [part.replace("_", " ")]
             + [
                 f"{_m(by[c]['mean'])} ({_ci(by[c], _m)}), n = {by[c]['n']}" if c in by else "not flown"
                 for c in ctrls
             ]
+            + ([f"{_m(ref_dist[part]['mean'])} ({_ci(ref_dist[part], _m)}), n = {ref_dist[part]['n']}"
+                if part in ref_dist else "not flown"] if ref_dist else [])
             for part, by in dist.items()
         ],
     )

@@ -13,6 +13,9 @@ Per seed ``S`` (``W/seed_S/``):
 4. ``latency.json`` (processing time per frame on each backend: torch or numpy, and
    onnxruntime from the exports in ``onnx/``) and ``histograms.json`` (the
    pilot's commands against each controller's predictions on its training set).
+5. ``reference.json``: a controller that never steers on the same flights, with the same pilot
+   watching (`report.reference`), after ``done.json``, so a seed finished before it existed
+   gets it on a rerun.
 
 ``timings.json`` holds the wall-clock seconds each step took (summed over reruns).
 
@@ -123,6 +126,7 @@ def run_reproduce(
     One process writes a workdir at a time (`FolderLock`). A rerun with more seeds adds them.
     """
     from orchardnav.report.document import write_report
+    from orchardnav.report.reference import write_reference
 
     workdir = Path(workdir)
     as_backend(workers)
@@ -137,6 +141,7 @@ def run_reproduce(
             convert_pretrained(workdir, weights)
         for seed in seed_list:
             run_seed(workdir, profile, seed, workers, progress)
+            write_reference(workdir, profile, seed)
         return write_report(workdir, profile, seed_list)
 
 
