@@ -194,6 +194,16 @@ def test_the_quick_reproduction_is_the_quick_loop_with_its_two_network_fits_cut(
     assert dataclasses.replace(loop, **same) == quick
 
 
+def test_the_standard_reproduction_has_the_papers_vae_and_rows() -> None:
+    standard, paper = get_reproduce_profile("standard"), get_profile("paper")
+    assert standard.loop.vae.model == paper.vae.model and standard.loop.vae.beta == 3.0
+    assert standard.loop.vae.model.image_size == 128 and standard.loop.vae.model.latent_dim == 256
+    assert standard.loop.conditions.row_length == paper.conditions.row_length
+    assert standard.loop.dronet.frame_size == 128 and standard.orchard_row_length is None
+    flights = (standard.distance_flights, standard.orchard_flights_per_row, standard.speed_flights_per_row)
+    assert flights == (4, 1, 1)  # sized for one run of ≈ 2.6 h on a 2-core CPU (docs/reproduce.md)
+
+
 @pytest.mark.parametrize(
     "bad",
     [

@@ -129,10 +129,11 @@ STANDARD_VAE_EPOCHS = 6
 def standard_reproduce() -> ReproduceProfile:
     """The paper's VAE (128 px, latent 256, β = 3) and rows (73.15 m), with the quick profile's
     policy fitting, one pilot flight per row to start and one training flight per row and
-    iteration; six evaluation flights where the paper flies ten, and one flight a row in the
+    iteration; four distance flights a place where the paper flies ten, one flight a row in the
     unseen orchards' whole rows where it flies three (the first row's in the morning, the
-    second's in the afternoon). Sized from step times measured on a 2-core CPU for one
-    background run of about three hours (``docs/reproduce.md``)."""
+    second's in the afternoon), and one a row at each speed where it flies two. Sized from step
+    times measured on a 2-core CPU for one background run of about 2.6 hours
+    (``docs/reproduce.md``)."""
     quick = quick_profile()
     paper = paper_profile()
     loop = dataclasses.replace(
@@ -145,8 +146,8 @@ def standard_reproduce() -> ReproduceProfile:
         dronet=dataclasses.replace(paper.dronet, trainer=dataclasses.replace(quick.dronet.trainer, epochs=6),
                                    frame_size=paper.vae.model.image_size),
     )
-    return ReproduceProfile(name="standard", loop=reproduce_loop(loop, 1), distance_flights=6,
-                            orchard_flights_per_row=1)
+    return ReproduceProfile(name="standard", loop=reproduce_loop(loop, 1), distance_flights=4,
+                            orchard_flights_per_row=1, speed_flights_per_row=1)
 
 
 REPRODUCE_QUICK_VAE_EPOCHS = 20
