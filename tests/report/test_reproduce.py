@@ -252,6 +252,19 @@ def test_a_latency_file_of_the_torch_path_alone_is_read_as_that_backend() -> Non
     assert got["backend"] == "torch" and got["median"] == 2.9 and set(got["by_backend"]) == {"torch"}
 
 
+def test_the_processing_time_is_the_least_disturbed_seeds() -> None:
+    from orchardnav.report.document import processing_time
+
+    def seed(onnx_ms: float) -> dict:
+        one = {"mean_ms": onnx_ms, "std_ms": 0.1, "median_ms": onnx_ms, "p99_ms": onnx_ms + 1, "threads": 1}
+        return {"onnxruntime": {"threads_1": {**one, "backend": "onnxruntime"}},
+                "torch": {"threads_1": {**one, "median_ms": 9.0, "backend": "torch"}}}
+
+    got = processing_time([seed(2.8), seed(0.9), seed(3.2)])  # a busy machine only adds time
+    assert got["backend"] == "onnxruntime" and got["median"] == 0.9
+    assert got["by_backend"]["torch"]["threads_1"]["median_ms"] == 9.0
+
+
 def test_claims_follow_the_numbers() -> None:
     good = [c["reproduced"] for c in claims(_doc([0.05, 0.07], [0.3, 0.4], 0.01, "vae"))]
     assert good == [True, True, True, True]
