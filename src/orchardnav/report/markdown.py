@@ -31,6 +31,11 @@ def _ci(s: dict[str, Any], fmt) -> str:
     return "-" if not ci else f"{fmt(ci[0])} – {fmt(ci[1])}"
 
 
+def _cell(s: dict[str, Any], fmt) -> str:
+    """A `sample_summary` as ``mean (CI), n = N``."""
+    return f"{fmt(s['mean'])} ({_ci(s, fmt)}), n = {s['n']}"
+
+
 def _table(head: list[str], rows: list[list[str]]) -> list[str]:
     return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + [
         "| " + " | ".join(r) + " |" for r in rows
@@ -70,13 +75,12 @@ def report_markdown(doc: dict[str, Any]) -> str:
     ]
     ref = doc.get("reference")
     rate_rows = [
-        [NAMES.get(c, c)] + [f"{_pct(s['mean'])} ({_ci(s, _pct)}), n = {s['n']}" for s in by.values()]
+        [NAMES.get(c, c)] + [_cell(s, _pct) for s in by.values()]
         for c, by in rate.items()
     ]
     if ref:
-        s = ref["intervention_rate"]
         rate_rows.append([STRAIGHT_NAME] + ["-"] * (len(its) - 1)
-                         + [f"{_pct(s['mean'])} ({_ci(s, _pct)}), n = {s['n']}"])
+                         + [_cell(ref["intervention_rate"], _pct)])
     out += _table(["controller"] + [f"iteration {it}: mean (95 % CI)" for it in its], rate_rows)
     if ref:
         out += ["", f"{STRAIGHT_NAME}: a controller that never steers, on the last iteration's "
@@ -137,11 +141,10 @@ def report_markdown(doc: dict[str, Any]) -> str:
         [
             [part.replace("_", " ")]
             + [
-                f"{_m(by[c]['mean'])} ({_ci(by[c], _m)}), n = {by[c]['n']}" if c in by else "not flown"
+                _cell(by[c], _m) if c in by else "not flown"
                 for c in ctrls
             ]
-            + ([f"{_m(ref_dist[part]['mean'])} ({_ci(ref_dist[part], _m)}), n = {ref_dist[part]['n']}"
-                if part in ref_dist else "not flown"] if ref_dist else [])
+            + ([_cell(ref_dist[part], _m) if part in ref_dist else "not flown"] if ref_dist else [])
             for part, by in dist.items()
         ],
     )
@@ -159,7 +162,7 @@ def report_markdown(doc: dict[str, Any]) -> str:
     out += _table(
         ["controller"] + [f"{s} m/s" for s in speeds],
         [
-            [NAMES.get(c, c)] + [f"{_m(by[s]['mean'])} ({_ci(by[s], _m)}), n = {by[s]['n']}" for s in speeds]
+            [NAMES.get(c, c)] + [_cell(by[s], _m) for s in speeds]
             for c, by in sp.items()
         ],
     )
