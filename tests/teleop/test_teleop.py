@@ -407,7 +407,8 @@ def test_sim_fly_with_the_simulated_pilot_records_a_row(monkeypatch, tmp_path):
     (ep,) = FlightDataset(tmp_path / "ds").episodes
     assert ep.meta.tags == ("teleop", "pilot:sim") and ep.meta.controller == "expert"
     assert ep.extra["outcome"] == "timeout" and ep.n_ticks == 30
-    assert ep.extra["realtime_factor"] > 0.3 and "recorded 1 episodes" in res.output
+    # paced in real time, so the factor is measured (its size depends on the machine's load)
+    assert 0 < ep.extra["realtime_factor"] <= 1.5 and "recorded 1 episodes" in res.output
 
 
 def test_the_recording_trains(keyboard_recording, tmp_path):

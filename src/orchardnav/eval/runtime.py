@@ -87,10 +87,12 @@ def flown_as(runs: Iterable[str], runtime: str, frame_hw: tuple[int, int]) -> di
         if _fresh(graph, Path(run)):
             out[run] = str(graph)
             continue
-        if not exportable(load_controller(run)):
+        controller = load_controller(run)
+        if not exportable(controller):
             continue  # ross2013: numpy, no graph
         try:
-            export_onnx(run, graph, frame_hw=frame_hw, check=random_ticks(CHECK_FRAMES, frame_hw))
+            export_onnx(run, graph, frame_hw=frame_hw, check=random_ticks(CHECK_FRAMES, frame_hw),
+                        controller=controller)
         except (OrchardNavError, OSError) as exc:  # OSError: a run folder we may not write in
             if runtime == "onnxruntime":
                 raise OrchardNavError(f"{run}: cannot export its flight graph ({exc})") from exc

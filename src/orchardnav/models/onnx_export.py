@@ -117,6 +117,7 @@ def export_onnx(
     out: str | Path,
     frame_hw: tuple[int, int] = CAMERA_HW,
     check: tuple[np.ndarray, np.ndarray] | None = None,
+    controller: Any = None,
 ) -> dict[str, Any]:
     """Export the controller of ``run_dir`` to ``out`` and check it against torch.
 
@@ -125,6 +126,7 @@ def export_onnx(
         out: the ``.onnx`` file to write (replaced only when the export and its check succeed).
         frame_hw: the camera frame size the graph takes, (height, width) px.
         check: (frames (N, H, W, 3) uint8, states (N, 6)) to compare on; default 16 random ones.
+        controller: ``load_controller(run_dir)`` when the caller has it already; else loaded here.
 
     Returns:
         ``{"path", "model", "frame_hw", "precision": "fp32", "check": {"frames",
@@ -140,7 +142,8 @@ def export_onnx(
     h, w = (int(v) for v in frame_hw)
     if h < 8 or w < 8:
         raise OrchardNavError(f"frame size must be at least 8×8 px, got {h}×{w}")
-    controller = load_controller(run_dir)
+    if controller is None:
+        controller = load_controller(run_dir)
     graph = export_graph(controller).eval()
     frames, states = check if check is not None else random_ticks(16, (h, w))
     if frames.shape[1:] != (h, w, 3):

@@ -88,12 +88,15 @@ class TickClock:
         self, dt: float, realtime: bool = True, max_lag_s: float = 0.25, span_s: float = 2.0,
         clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
     ) -> None:
-        if not dt > 0:
-            raise ValueError(f"dt must be > 0, got {dt}")
-        self.dt, self.realtime, self.max_lag_s, self.span_s = dt, realtime, max_lag_s, span_s
+        self._pacer = Pacer(dt, max_lag_s, clock, sleep)  # checks dt > 0
+        self.dt, self.realtime, self.span_s = dt, realtime, span_s
         self._clock, self._sleep = clock, sleep
-        self._pacer = Pacer(dt, max_lag_s, clock, sleep)
         self.start()
+
+    @property
+    def max_lag_s(self) -> float:
+        """How far behind the schedule may fall before it restarts, s (the pacer's)."""
+        return self._pacer.max_lag_s
 
     def start(self) -> None:
         """A new flight: the first tick is due now."""
