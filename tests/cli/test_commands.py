@@ -181,6 +181,8 @@ def test_bench_latency_times_every_backend(tiny_workdir) -> None:
         assert set(by_threads) == {"threads_1", "threads_2"}
         assert all(e["median_ms"] > 0 and e["backend"] == backend for e in by_threads.values())
     assert res["orderings"]["best_median_ms"]["vae"] > 0 and res["frame_hw"] == [48, 64]
+    assert set(res["monitor"]) == {"threads_1", "threads_2"}  # the paper-sized risk monitor
+    assert res["orderings"]["monitor_median_ms"] > 0
 
 
 def test_every_command_has_help() -> None:
@@ -188,7 +190,8 @@ def test_every_command_has_help() -> None:
                  ["eval", "seeds"], ["eval", "ttest"], ["dagger"], ["demo"], ["reproduce"], ["bench", "sim"],
                  ["bench", "data"], ["bench", "train"], ["bench", "latency"], ["bench", "rollout"],
                  ["bench", "memory"], ["bench", "estimate"],
-                 ["export"], ["fly"], ["sim", "serve"], ["sim", "fly"]):
+                 ["export"], ["fly"], ["sim", "serve"], ["sim", "fly"], ["monitor", "fit"],
+                 ["monitor", "assist"]):
         assert "Usage" in invoke(*args, "--help"), args
 
 

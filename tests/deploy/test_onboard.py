@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 import pytest
+import torch
 from deploy_helpers import small_vae_run
 from typer.testing import CliRunner
 
@@ -194,6 +195,43 @@ def test_watchdogs_and_stops_over_mavlink(run):
         if proc.poll() is None:
             proc.kill()
         served.close()
+
+
+def _alarming_monitor(run, out):
+    """A risk monitor of ``run``'s controller that alarms on every frame."""
+    from orchardnav.models.monitor import RiskMonitor, save_monitor
+    from orchardnav.models.registry import load_controller
+    from orchardnav.models.vae import VAE
+
+    ctrl = load_controller(run)
+    vae = VAE(ctrl.cfg.vae)
+    vae.encoder.load_state_dict(ctrl.encoder.state_dict())
+    mon = RiskMonitor.from_parts(vae, ctrl.policy, torch.zeros(4, ctrl.cfg.vae.latent_dim), knn=1)
+    return save_monitor(mon.with_alarm("command", -1.0), out)
+
+
+def test_the_risk_monitor_warns_the_ground_station_while_it_alarms(run, tmp_path):
+    served = Served(FlightConditions(row_length=30.0), None)
+    v = served.vehicle
+    monitor = _alarming_monitor(run, tmp_path / "monitor")
+    try:
+        proc = served.fly(run, "--arm", "--monitor", str(monitor), "--record", str(tmp_path / "ds"))
+        served.wait(lambda: v.state.mode == "OFFBOARD", 45, "OFFBOARD")
+        served.wait(lambda: len(v.status_received) >= 2, 10, "two warnings")
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        served.close()
+    assert proc.returncode == 0, out
+    warned = [(t, text) for t, severity, text in v.status_received if text.startswith("orchardnav: risk")]
+    assert len(warned) >= 2 and _summary(out)["warnings"] >= len(warned)
+    # warned again every warn_every_s while the alarm stays on
+    assert all(b[0] - a[0] >= 2.0 - 3 * TICK for a, b in zip(warned, warned[1:], strict=False))
+    ds = FlightDataset(tmp_path / "ds")
+    ticks = ds.episode_ticks(ds.episodes[0].id)
+    assert np.isfinite(ticks["risk_score"]).all() and len(ticks) > 10
 
 
 @pytest.mark.parametrize(("args", "match"), [

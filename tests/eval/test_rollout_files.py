@@ -57,11 +57,16 @@ def test_a_result_without_takeovers_and_an_older_file_read_back_empty(tmp_path):
 
 def test_takeover_record_keeps_the_first_frames():
     n = MAX_TAKEOVER_FRAMES + 3
-    takeovers = [Takeover(2 * k, 0.5 * k, ("heading",), np.full((4, 6, 3), k, np.uint8)) for k in range(n)]
+    takeovers = [Takeover(2 * k, 0.5 * k, ("heading",), np.full((4, 6, 3), k, np.uint8), 0.1 * k)
+                 for k in range(n)]
     log = FlightLog(np.zeros((30, 2)), np.zeros(30, bool), np.zeros(30), "complete", 10.0, 1.0, n, 0,
                     [t.x_m for t in takeovers], takeovers)
     records, frames = takeover_record(log)
-    assert records[3] == {"tick": 6, "x_m": 1.5, "rules": ["heading"]} and len(records) == n
+    assert records[3] == {"tick": 6, "x_m": 1.5, "rules": ["heading"], "reaction_s": 0.3}
+    assert len(records) == n
+    collided = Takeover(1, 0.2, ("collision",), np.zeros((4, 6, 3), np.uint8))  # no reaction
+    assert takeover_record(FlightLog(np.zeros((3, 2)), np.zeros(3, bool), np.zeros(3), "collision", 1.0,
+                                     0.1, 0, 0, [0.2], [collided]))[0][0]["reaction_s"] is None
     assert frames.shape == (MAX_TAKEOVER_FRAMES, 4, 6, 3) and frames.dtype == np.uint8
     assert [int(f[0, 0, 0]) for f in frames] == list(range(MAX_TAKEOVER_FRAMES))
     empty = FlightLog(np.zeros((3, 2)), np.zeros(3, bool), np.zeros(3), "complete", 1.0, 0.1, 0, 0)

@@ -233,3 +233,25 @@ def test_a_collision_while_the_agent_flies_is_recorded_as_a_takeover():
     assert t.rules == (RULE_COLLISION,) and t.tick == log.ticks - 1
     assert t.x_m == log.failure_distances[-1]
     assert np.array_equal(t.frame, ticks[-1].image) and t.frame.shape == (16, 16, 3)
+
+
+def test_an_alerted_pilot_takes_over_after_the_shorter_alerted_delay():
+    cfg = InterventionConfig(reaction_delay=(1.0, 0.0), alerted_reaction_delay=(0.2, 0.0))
+    unsafe = _row(heading_error=math.radians(60))
+    for alerted, ticks in ((False, 10), (True, 2)):
+        watch = WatchingPilot(cfg, np.random.default_rng(0), ctrl_dt=0.1)
+        flown = [watch.update(unsafe, 0.6, alerted) for _ in range(12)]
+        assert flown.index(True) == ticks - 1
+        assert watch.reaction_s == pytest.approx(ticks * 0.1)
+
+
+def test_the_alerted_delay_leaves_an_unassisted_pilots_draws_as_they_were():
+    cfg = InterventionConfig()
+    watch = WatchingPilot(cfg, np.random.default_rng(7), ctrl_dt=1 / 30)
+    ref = np.random.default_rng(7)
+    expected = max(1, math.ceil(max(0.1, ref.normal(*cfg.reaction_delay)) * 30 - 1e-9))
+    assert watch._delay == expected
+    assert watch.stick_noise() == pytest.approx(
+        cfg.command_noise * math.sqrt(1 - math.exp(-2 / 30 / cfg.noise_time_constant)) * ref.normal())
+    with pytest.raises(ValueError, match="≥ 0"):
+        InterventionConfig(alerted_reaction_delay=(-0.1, 0.0))

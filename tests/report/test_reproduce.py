@@ -47,6 +47,7 @@ SECTIONS = (
     "power",
     "wall_time_min",
     "reference",
+    "beyond",
     "figures",
 )
 
@@ -107,6 +108,9 @@ def test_report_json_has_every_section(tiny_report) -> None:
     assert ref["intervention_rate"]["n"] == rates["n"]
     assert set(ref["distance_before_failure"]) == set(dist)
     assert "fly-straight reference" in times
+    monitor = saved["beyond"]["monitor"]  # judged, or the reason it could not be
+    assert "risk monitor" in times and monitor is not None
+    assert monitor["scores"] is not None or monitor["errors"]["0"]
     text = (workdir / REPORT_MD).read_text()
     assert "Student" in text and "Welch" in text and "34.10" in text and "## Run time" in text
     assert text.count("fly straight (command 0)") >= 2  # a row of the rates, a column of the distances

@@ -63,9 +63,13 @@ def bench_latency(
     warmup: int = 20,
     threads: Sequence[int] = (1, 2),
     int8: bool = True,
+    monitor: str | Path | None = None,
 ) -> dict[str, Any]:
-    """``{"controllers": name → backend → threads_N → entry, "paper_ms", "orderings",
-    "frame_hw", "machine"}``; ``runs`` (name → run folder) replaces the paper-sized ones.
+    """``{"controllers": name → backend → threads_N → entry, "monitor": threads_N → entry,
+    "paper_ms", "orderings", "frame_hw", "machine"}``; ``runs`` (name → run folder) replaces the
+    paper-sized ones, ``monitor`` (a risk monitor's run folder) the paper-sized monitor (the
+    paper's VAE and policy, 4096 reference latents), timed in torch from the frame to its score:
+    what the onboard loop adds to each tick beside the controller.
 
     ``orderings``: each controller's best median over backends and threads, ms; whether the VAE
     controller's is within the paper's 2.85 ms; each other controller's over the VAE's (the
@@ -79,10 +83,39 @@ def bench_latency(
                                              warmup, threads, int8)
                        for name, run in chosen.items()}
     best = {name: _best_median(entries) for name, entries in controllers.items()}
-    orderings: dict[str, Any] = {"best_median_ms": best}
+    watch = monitor_latency(monitor, frame_hw, iterations, warmup, threads)
+    orderings: dict[str, Any] = {"best_median_ms": best,
+                                 "monitor_median_ms": min(e["median_ms"] for e in watch.values())}
     if "vae" in best:
         orderings["vae_within_paper_ms"] = best["vae"] <= PAPER_MS["vae"]
         for other in set(best) - {"vae"}:
             orderings[f"{other}_over_vae"] = best[other] / best["vae"]
-    return {"controllers": controllers, "paper_ms": PAPER_MS, "orderings": orderings,
+    return {"controllers": controllers, "monitor": watch, "paper_ms": PAPER_MS, "orderings": orderings,
             "frame_hw": list(frame_hw), "machine": f"{platform.machine()}, {os.cpu_count()} cores"}
+
+
+class _Scored:
+    """A risk monitor as a `Controller` for `controller_latency`: its score is the "command"."""
+
+    def __init__(self, monitor: Any) -> None:
+        self.monitor = monitor
+
+    def reset(self) -> None:
+        """A new flight (the ``turn`` score's yaw rates)."""
+        self.monitor.reset()
+
+    def select_action(self, obs: Mapping[str, Any]) -> float:
+        return self.monitor.score(obs)
+
+
+def monitor_latency(monitor: str | Path | None, frame_hw: tuple[int, int], iterations: int,
+                    warmup: int, threads: Sequence[int]) -> dict[str, Any]:
+    """A risk monitor's time per frame in torch, ``{"threads_N": entry}`` (`controller_latency`);
+    None: the paper-sized monitor with fresh weights (seed 0)."""
+    from orchardnav.eval.latency import controller_latency
+    from orchardnav.models.monitor import RiskMonitor, load_monitor
+
+    torch.manual_seed(0)
+    mon = load_monitor(monitor) if monitor is not None else RiskMonitor()
+    return {f"threads_{n}": controller_latency(_Scored(mon), frame_hw, iterations, warmup, threads=n)
+            for n in threads}

@@ -158,9 +158,13 @@ def latency(
     iterations: int = typer.Option(200, help="Timed frames per entry."),
     warmup: int = typer.Option(20, help="Untimed frames first."),
     int8: bool = typer.Option(True, help="Also quantise to int8 and time it."),
+    monitor: Path | None = typer.Option(None, help="A risk monitor's run folder (monitor fit's OUT/monitor) "
+                                                   "to time; default: one at the paper's sizes."),
 ) -> None:
-    """Processing time per frame: each controller on torch, onnxruntime fp32 and int8, 1 and 2 threads."""
+    """Processing time per frame: each controller on torch, onnxruntime fp32 and int8, 1 and 2 threads,
+    and the risk monitor's in torch."""
     from orchardnav.bench.latency import bench_latency
     from orchardnav.cli.flags import frame_size, named_paths
 
-    emit(bench_latency(named_paths(run, "--run"), frame_size(frame), iterations, warmup, int8=int8), as_json)
+    emit(bench_latency(named_paths(run, "--run"), frame_size(frame), iterations, warmup, int8=int8,
+                       monitor=monitor), as_json)

@@ -35,6 +35,8 @@ def fly(
     iteration: int = typer.Option(0, help="Imitation iteration the recorded flight belongs to "
                                   "(train policy --max-iteration selects by it)."),
     device: str = typer.Option("cpu", help="Where a torch controller runs: cpu, cuda, auto."),
+    monitor: Path | None = typer.Option(None, help="A risk monitor (orchardnav monitor fit's OUT/monitor): "
+                                                   "warns the ground station (STATUSTEXT) when it alarms."),
 ) -> None:
     """Fly a trained controller over MAVLink: camera and telemetry in, yaw-rate setpoints out at
     30 Hz, the pilot's take-overs followed, every tick recorded with --record. Ctrl-C stops cleanly
@@ -58,15 +60,22 @@ def fly(
     if not controller.exists():
         raise OrchardNavError(f"--controller {controller}: no such run folder or .onnx file")
     policy = load_controller(controller, device=str(resolve_device(device)))
+    risk = None
+    if monitor is not None:
+        from orchardnav.models.monitor import load_monitor
+
+        risk = load_monitor(monitor)
     cam = open_camera(camera)
     link = MavLink(connect, source_system=1, source_component=191, peer_component=1)
     recorder = None
     try:
-        loop = OnboardLoop(link, cam, policy, ap, cfg, log=typer.echo)
+        loop = OnboardLoop(link, cam, policy, ap, cfg, log=typer.echo, monitor=risk)
         loop.connect()
         frame = cam.latest()
         assert frame is not None
         policy.select_action({OBS_IMAGE: frame[0], OBS_STATE: np.zeros(STATE_DIM, np.float32)})
+        if risk is not None:  # warm up too, before the watchdog times it
+            risk.score({OBS_IMAGE: frame[0], OBS_STATE: np.zeros(STATE_DIM, np.float32)})
         if record is not None:
             recorder = Recorder(record)
             loop.recorder = recorder

@@ -19,7 +19,7 @@ app = typer.Typer(
 
 
 def _register() -> None:
-    from orchardnav.cli import bench, dagger, data, export, fly, reproduce, sim, train, world
+    from orchardnav.cli import bench, dagger, data, export, fly, monitor, reproduce, sim, train, world
     from orchardnav.cli import eval as eval_cli
 
     app.add_typer(world.app, name="world")
@@ -32,6 +32,7 @@ def _register() -> None:
     app.command("reproduce")(reproduce.reproduce)
     app.command("export")(export.export)
     app.command("fly")(fly.fly)
+    app.add_typer(monitor.app, name="monitor")
     app.add_typer(eval_cli.app, name="eval")
 
 

@@ -57,6 +57,8 @@ from orchardnav.tick import Tick
 
 AGENT_COMMAND = "agent_command"
 """Extra column: the policy's command on every recorded tick, also while the pilot flies."""
+RISK_SCORE = "risk_score"
+"""Extra column, with a risk monitor: its alarm score on every recorded tick."""
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,9 @@ class OnboardConfig:
     """How long to wait for the autopilot's first HEARTBEAT."""
     camera_wait_s: float = 5.0
     """How long to wait for the camera's first frame."""
+    warn_every_s: float = 2.0
+    """With a risk monitor: while its alarm stays on, the ground station is warned again this
+    often, s."""
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
 
     def __post_init__(self) -> None:
@@ -108,6 +113,8 @@ class OnboardSummary:
     recorded: int = 0
     takeovers: int = 0
     handbacks: int = 0
+    warnings: int = 0
+    """STATUSTEXT warnings of the risk monitor sent to the ground station."""
     events: list[tuple[float, str]] = field(default_factory=list)
     """(time since start, s; what) for every change: mode, who flies, watchdog verdict."""
     setpoints: list[tuple[float, float, float]] = field(default_factory=list)
@@ -127,12 +134,18 @@ class OnboardLoop:
         recorder: where ticks go (an episode is begun and ended here), or None.
         meta: the recorded episode's metadata.
         log: where status lines go.
+        monitor: a risk monitor (`orchardnav.models.monitor.RiskMonitor`: ``reset()``,
+            ``score(obs)``, ``alarm(score)``) run on every new frame while the agent flies: when it alarms, a
+            STATUSTEXT warning goes to the ground station (again every ``cfg.warn_every_s``
+            while it stays on). Its time counts in the inference watchdog's.
     """
 
     def __init__(self, link: MavLink, camera: CameraSource, controller: Controller, autopilot: Autopilot,
                  cfg: OnboardConfig | None = None, recorder: Recorder | None = None,
-                 meta: EpisodeMeta | None = None, log: Callable[[str], None] = print) -> None:
+                 meta: EpisodeMeta | None = None, log: Callable[[str], None] = print,
+                 monitor: Any = None) -> None:
         self.link, self.camera, self.controller, self.autopilot = link, camera, controller, autopilot
+        self.monitor = monitor
         self.cfg = cfg or OnboardConfig()
         self.recorder, self.meta, self.log = recorder, meta, log
         self.watchdog = Watchdog(self.cfg.watchdog)
@@ -206,11 +219,13 @@ class OnboardLoop:
         engaged, flew = not c.engage, False
         last_heartbeat_sent = -math.inf
         last_frame_id = -1
-        command = 0.0
+        command, risk, last_warned = 0.0, math.nan, -math.inf
         if self.recorder is not None:
-            self.recorder.begin_episode(self.meta or EpisodeMeta(source="mavlink"),
-                                        extra_columns=(AGENT_COMMAND,))
+            columns = (AGENT_COMMAND, RISK_SCORE) if self.monitor is not None else (AGENT_COMMAND,)
+            self.recorder.begin_episode(self.meta or EpisodeMeta(source="mavlink"), extra_columns=columns)
         self.controller.reset()
+        if self.monitor is not None:
+            self.monitor.reset()
         try:
             while True:
                 now = time.monotonic()
@@ -268,7 +283,11 @@ class OnboardLoop:
                 new_frame = v.action == FLY and latest is not None and latest[2] != last_frame_id
                 if new_frame:
                     t0 = time.perf_counter()
-                    command = float(self.controller.select_action({OBS_IMAGE: latest[0], OBS_STATE: state}))
+                    obs = {OBS_IMAGE: latest[0], OBS_STATE: state}
+                    command = float(self.controller.select_action(obs))
+                    if self.monitor is not None:
+                        risk = float(self.monitor.score(obs))
+                        last_warned = self._warn(risk, now, last_warned, flying and who == AGENT)
                     inference_s = time.perf_counter() - t0
                     last_frame_id = latest[2]
                     if not math.isfinite(command):
@@ -298,13 +317,28 @@ class OnboardLoop:
                     measured = -float(att.yawspeed)  # FRD → FLU
                     pcmd = pilot_command(measured) if who == PILOT else math.nan
                     flown = command if who == AGENT else pcmd
-                    self.recorder.append(Tick(latest[1], latest[0], state, flown, who, pcmd),
-                                         extra={AGENT_COMMAND: command})
+                    extra = {AGENT_COMMAND: command}
+                    if self.monitor is not None:
+                        extra[RISK_SCORE] = risk
+                    self.recorder.append(Tick(latest[1], latest[0], state, flown, who, pcmd), extra=extra)
                     s.recorded += 1
                 pacer.tick()
         finally:
             self._finish()
         return s
+
+    def _warn(self, risk: float, now: float, last_warned: float, agent_flies: bool) -> float:
+        """Warn the ground station (STATUSTEXT, severity WARNING) when the monitor alarms while
+        the agent flies, at most every ``cfg.warn_every_s``; returns when it last warned."""
+        if not (agent_flies and self.monitor.alarm(risk)):
+            return -math.inf  # the alarm is off: the next one warns at once
+        if now - last_warned < self.cfg.warn_every_s:
+            return last_warned
+        text = f"orchardnav: risk {risk:.3g}, take over?"
+        self.link.mav.statustext_send(mav.MAV_SEVERITY_WARNING, text.encode()[:50])
+        self.summary.warnings += 1
+        self._event(f"monitor: {text}")
+        return now
 
     def _finish(self) -> None:
         """Hand the vehicle back (hold mode) if the agent had it, and end the episode."""
@@ -325,4 +359,4 @@ class OnboardLoop:
 def summary_dict(s: OnboardSummary) -> dict[str, Any]:
     """The summary as JSON-ready numbers (events and setpoints left out)."""
     return {k: getattr(s, k) for k in ("outcome", "ticks", "agent_ticks", "pilot_ticks", "hold_ticks",
-                                       "stop_ticks", "recorded", "takeovers", "handbacks")}
+                                       "stop_ticks", "recorded", "takeovers", "handbacks", "warnings")}

@@ -142,6 +142,9 @@ class SimVehicle:
         self.state = VehicleState()
         self.faults = Faults()
         self.setpoint_log: deque[tuple[float, float, float, float]] = deque(maxlen=100_000)
+        self.status_received: list[tuple[float, int, str]] = []
+        """(time, s; severity; text) of every STATUSTEXT the onboard computer sent (the ground
+        station's view of its warnings)."""
         """(arrival time on ``time.monotonic``, s; vx, vy, m/s; yaw rate, rad/s; NED) of the last
         setpoints received."""
         self.state.hold_height = float(self.sim.data.qpos[2])
@@ -212,6 +215,10 @@ class SimVehicle:
             result = self._command(int(msg.command), params, now)
             self.link.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(),
                                            msg.get_srcComponent())
+        elif name == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
+            self.status_received.append((now, int(msg.severity), text.rstrip("\x00")))
+            self.log(f"ground station: {text}")
         elif name == "SET_MODE":
             main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
             self.request_mode(px4_mode_name((main << 16) | (sub << 24)), now)

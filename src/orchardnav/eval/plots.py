@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -291,6 +292,37 @@ def failure_examples(results: Sequence[FlightResult], path: str | Path, per_plac
                     ax.text(0.5, 0.5, "no take-over here", ha="center", va="center", fontsize=8,
                             transform=ax.transAxes)
         row[0].set_title(place, fontsize=9, loc="left")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def monitor_figure(report: Mapping[str, Any], path: str | Path) -> Path:
+    """A risk monitor's report (`orchardnav.eval.monitor`) on its held-out flights: each
+    score's ROC with its AUC, and the alarm's lead times before the take-overs it foretold."""
+    fig, (roc_ax, lead_ax) = plt.subplots(1, 2, figsize=(9.0, 3.6))
+    alarm = report["alarm"]["score"]
+    for name, doc in report["scores"].items():
+        held = doc["held_out"]
+        if held["roc"]["fpr"]:
+            auc = "–" if held["auc"] is None else f"{held['auc']:.2f}"
+            roc_ax.plot(held["roc"]["fpr"], held["roc"]["tpr"], lw=2.0 if name == alarm else 1.0,
+                        label=f"{name}: AUC {auc}, {held['false_alarms_per_100m'] or 0:.1f} FA/100 m")
+    roc_ax.plot([0, 1], [0, 1], color="0.6", lw=0.8, ls="--")
+    roc_ax.set_xlabel("false-positive rate (ticks)")
+    roc_ax.set_ylabel(f"true-positive rate (ticks ≤ {report['horizon_s']:.1f} s before a take-over)")
+    roc_ax.legend(fontsize=7, loc="lower right")
+    held = report["scores"][alarm]["held_out"]
+    leads = held["lead_times_s"]
+    if leads:
+        lead_ax.hist(leads, bins=np.linspace(0.0, report["horizon_s"], 11), color="C0")
+    share = held["foretold_fraction"]
+    lead_ax.set_title(f"alarm '{alarm}': {held['foretold']} of {held['takeovers']} take-overs "
+                      f"foretold" + (f" ({100 * share:.0f} %)" if share is not None else ""), fontsize=9)
+    lead_ax.set_xlabel("lead time before the take-over (s)")
+    lead_ax.set_ylabel("take-overs")
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110, bbox_inches="tight")

@@ -21,6 +21,7 @@ import ctypes
 import dataclasses
 import json
 import logging
+import math
 import multiprocessing as mp
 import os
 import shutil
@@ -119,9 +120,20 @@ class RolloutConfig:
     runtime: str = "auto"
     """What the controller flies on (`orchardnav.eval.runtime.RUNTIMES`): ``auto`` flies a neural
     controller's exported graph on onnxruntime where it is installed, else torch."""
+    assist: str | None = None
+    """A risk monitor's run folder (``orchardnav monitor fit``): under shared control it watches
+    the agent's frames and alerts the pilot, who then reacts sooner (`pilot.shared_control.fly`);
+    None: no monitor."""
+    assist_hold_s: float = 2.0
+    """How long one alarm keeps the pilot alerted, s."""
 
     def __post_init__(self) -> None:
         check_runtime(self.runtime)
+        if self.assist is not None and not (Path(self.assist) / "config.yaml").is_file():
+            raise OrchardNavError(f"{self.assist}: not a monitor run folder (no config.yaml); "
+                                  "make one with orchardnav monitor fit")
+        if not self.assist_hold_s > 0:
+            raise ValueError(f"assist_hold_s must be > 0, got {self.assist_hold_s}")
 
 
 def no_frames() -> np.ndarray:
@@ -156,9 +168,12 @@ def takeover_record(flight: FlightLog) -> tuple[list[dict[str, Any]], np.ndarray
     """A flight's take-overs as plain data, and the frames of the first `MAX_TAKEOVER_FRAMES`.
 
     Returns:
-        ``[{"tick", "x_m", "rules"}]`` per take-over, and the (K, H, W, 3) uint8 frames.
+        ``[{"tick", "x_m", "rules", "reaction_s"}]`` per take-over (``reaction_s``: how long
+        the rules had held, s; None for a collision), and the (K, H, W, 3) uint8 frames.
     """
-    records = [{"tick": t.tick, "x_m": t.x_m, "rules": list(t.rules)} for t in flight.takeovers]
+    records = [{"tick": t.tick, "x_m": t.x_m, "rules": list(t.rules),
+                "reaction_s": None if math.isnan(t.reaction_s) else round(t.reaction_s, 4)}
+               for t in flight.takeovers]
     kept = flight.takeovers[:MAX_TAKEOVER_FRAMES]
     frames = np.stack([t.frame for t in kept]).astype(np.uint8) if kept else no_frames()
     return records, frames
@@ -168,6 +183,7 @@ def takeover_record(flight: FlightLog) -> tuple[list[dict[str, Any]], np.ndarray
 
 _ENV: dict[str, Any] = {}
 _CONTROLLERS: dict[str, Any] = {}
+_MONITORS: dict[str, Any] = {}
 
 
 def _env(sim_cfg: SimConfig):
@@ -229,7 +245,24 @@ def simulated_flier(spec: FlightSpec, cfg: RolloutConfig, env: Any, agent: Any, 
     if spec.mode == "alone":
         return fly_alone(env, agent, spec.seed, spec.reset_options(), on_tick)
     pilot = SimulatedPilot(cfg.pilot, seed=spec.seed, ctrl_dt=cfg.sim.ctrl_dt)
-    return fly(env, agent if spec.mode == "shared" else None, pilot, spec.seed, spec.reset_options(), on_tick)
+    alert = None
+    if cfg.assist is not None and spec.mode == "shared":
+        monitor = _monitor(cfg.assist)
+        monitor.reset()
+        alert = lambda obs: monitor.alarm(monitor.score(obs))  # noqa: E731
+    return fly(env, agent if spec.mode == "shared" else None, pilot, spec.seed, spec.reset_options(), on_tick,
+               alert=alert, alert_hold_s=cfg.assist_hold_s)
+
+
+def _monitor(run_dir: str):
+    """The risk monitor of ``run_dir``, loaded once per worker."""
+    path = str(Path(run_dir).resolve())
+    if path not in _MONITORS:
+        from orchardnav.models.monitor import load_monitor
+
+        _MONITORS.clear()
+        _MONITORS[path] = load_monitor(path)
+    return _MONITORS[path]
 
 
 def fly_spec(spec: FlightSpec, cfg: RolloutConfig, out_dir: Path,
@@ -282,6 +315,8 @@ def fly_recorded(spec: FlightSpec, cfg: RolloutConfig, env: Any, agent: Any, sha
         metrics.update(time_s=flight.time, row=flight.row, takeovers=takeovers)
         if agent is not None:
             metrics["runtime"] = controller_backend(agent)
+        if cfg.assist is not None:
+            metrics["alarms"] = flight.alarms
         if rec is not None and rec.episode_id is not None:
             rec.end_episode(extra={k: metrics[k] for k in ("outcome", "distance_m", "interventions")})
     finally:
@@ -534,6 +569,9 @@ def run_flights(
                     landed(fly_spec(s, cfg, out_dir, flier or simulated_flier, flown.get(s.controller or "")))
         elif todo and processes is not None:
             _fly_in_processes(todo, cfg, out_dir, processes, landed, flown)
+        elif todo and cfg.assist is not None:
+            raise OrchardNavError("assisted flights (a risk monitor) fly on local workers only, "
+                                  "not on Ray")
         elif todo:  # a Ray backend: every flight on an actor, even one
             _fly_on_ray(todo, cfg, out_dir, backend, landed, flown)
     except BrokenProcessPool as exc:

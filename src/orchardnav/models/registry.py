@@ -11,7 +11,8 @@ Kinds:
   loop's ``vae``);
 * ``baseline``: a controller the paper compares it with (``ross2013``, ``dronet``,
   ``dronet-pretrained``), trained by ``orchardnav train baseline NAME``;
-* ``component``: a part of a controller that does not fly alone (``vae``, ``latent_policy``).
+* ``component``: a part of a controller that does not fly alone (``vae``, ``latent_policy``),
+  or that watches one fly (``risk_monitor``).
 
 Checkpoints store the model name (`orchardnav.models.checkpoint`), so `load_model` rebuilds a
 run from its folder and refuses a run of another architecture by name.
@@ -76,6 +77,11 @@ MODELS: tuple[ModelEntry, ...] = (
     ModelEntry(
         "latent_policy", f"{_M}.policy:PolicyConfig", f"{_M}.policy:LatentPolicy", "component",
         "MLP on the VAE latent + the drone state (paper, Sec. 3.2.2).",
+    ),
+    ModelEntry(
+        "risk_monitor", f"{_M}.monitor:MonitorConfig", f"{_M}.monitor:RiskMonitor", "component",
+        "A VAE controller's risk score per tick (reconstruction, latent distance, ensemble "
+        "spread), alarming before the pilot takes over.",
     ),
     ModelEntry(
         "vae_controller", f"{_M}.vae_controller:VAEControllerConfig",

@@ -38,6 +38,9 @@ class InterventionConfig:
     """…and the heading is within this of the row direction, rad."""
     reaction_delay: tuple[float, float] = (0.35, 0.1)
     """Mean and standard deviation of the delay before taking over, s."""
+    alerted_reaction_delay: tuple[float, float] = (0.15, 0.05)
+    """Mean and standard deviation of the delay before taking over for a pilot a risk monitor
+    has just alerted (``--assist``), s: they are already watching closely, hands on the sticks."""
     handback_delay: tuple[float, float] = (1.5, 0.4)
     """Mean and standard deviation of the time safe before handing back, s."""
     command_noise: float = 0.05
@@ -56,7 +59,8 @@ class InterventionConfig:
             raise ValueError("safe thresholds must be at least the take-over thresholds")
         if self.heading_safe > self.heading_takeover:
             raise ValueError("heading_safe must not exceed heading_takeover")
-        if min(self.reaction_delay) < 0 or min(self.handback_delay) < 0 or self.command_noise < 0:
+        if min(self.reaction_delay) < 0 or min(self.handback_delay) < 0 or self.command_noise < 0 \
+                or min(self.alerted_reaction_delay) < 0:
             raise ValueError(f"delays and noise must be ≥ 0, got {self}")
         if self.threshold_drift < 0 or self.drift_time_constant <= 0:
             raise ValueError(f"threshold_drift must be ≥ 0 and drift_time_constant > 0, got {self}")
@@ -128,18 +132,23 @@ class WatchingPilot:
                            if cfg.threshold_drift > 0 else None)
         self.drift = 0.0
         """Log of the current threshold factor (`InterventionConfig.threshold_drift`)."""
+        # so does the alerted delay: flights without a monitor draw exactly as before
+        self._alert_rng = np.random.default_rng(rng.bit_generator.seed_seq.spawn(1)[0])
         self.reset()
 
-    def _draw(self, mean_std: tuple[float, float]) -> int:
+    def _draw(self, mean_std: tuple[float, float], rng: np.random.Generator | None = None) -> int:
         """A delay drawn from (mean, std) s, as a whole number of ticks (at least 0.1 s)."""
-        delay = max(0.1, float(self.rng.normal(*mean_std)))
+        delay = max(0.1, float((rng or self.rng).normal(*mean_std)))
         return max(1, math.ceil(delay / self.ctrl_dt - 1e-9))
 
     def reset(self) -> None:
         """The agent flies; nothing has been seen yet."""
         self.in_control = False
+        self.reaction_s = math.nan
+        """How long the rules had held when the pilot last took over, s (NaN: not yet)."""
         self._timer = 0
         self._delay = self._draw(self.cfg.reaction_delay)
+        self._alerted_delay = self._draw(self.cfg.alerted_reaction_delay, self._alert_rng)
         self.noise = 0.0
         if self._drift_rng is not None:
             self.drift = self.cfg.threshold_drift * float(self._drift_rng.normal())
@@ -157,13 +166,16 @@ class WatchingPilot:
         kick = self.cfg.threshold_drift * math.sqrt(1 - a * a) * float(self._drift_rng.normal())
         self.drift = a * self.drift + kick
 
-    def update(self, row: RowState, speed: float) -> bool:
-        """Watch one tick; returns True while the pilot is in control."""
+    def update(self, row: RowState, speed: float, alerted: bool = False) -> bool:
+        """Watch one tick; returns True while the pilot is in control. ``alerted``: a risk
+        monitor has alerted the pilot, who then reacts after the shorter of their delays."""
         self._advance_drift()
         cfg = self.thresholds()
         if not self.in_control:
             self._timer = self._timer + 1 if is_unsafe(row, speed, cfg) else 0
-            if self._timer >= self._delay:
+            delay = min(self._delay, self._alerted_delay) if alerted else self._delay
+            if self._timer >= delay:
+                self.reaction_s = self._timer * self.ctrl_dt
                 self.in_control, self._timer = True, 0
                 self._delay = self._draw(self.cfg.handback_delay)
         else:
@@ -171,6 +183,7 @@ class WatchingPilot:
             if self._timer >= self._delay:
                 self.in_control, self._timer = False, 0
                 self._delay = self._draw(self.cfg.reaction_delay)
+                self._alerted_delay = self._draw(self.cfg.alerted_reaction_delay, self._alert_rng)
         return self.in_control
 
     def stick_noise(self) -> float:

@@ -141,9 +141,10 @@ class SimulatedPilot:
         )
         return max(-1.0, min(1.0, a + self.watch.stick_noise()))
 
-    def wants_control(self, info: dict[str, Any], speed: float) -> bool:
-        """Watch one tick (``info`` from the env); True while the pilot flies."""
-        return self.watch.update(row_state(info), speed)
+    def wants_control(self, info: dict[str, Any], speed: float, alerted: bool = False) -> bool:
+        """Watch one tick (``info`` from the env); True while the pilot flies. ``alerted``: a
+        risk monitor has alerted the pilot (`WatchingPilot.update`)."""
+        return self.watch.update(row_state(info), speed, alerted)
 
 
 def row_state(info: dict[str, Any]) -> RowState:
@@ -163,6 +164,8 @@ class Takeover:
     """Why: the take-over rules that held (``intervention.RULES``), or ``(RULE_COLLISION,)``."""
     frame: np.ndarray
     """(H, W, 3) uint8 RGB camera frame of that tick (a copy)."""
+    reaction_s: float = math.nan
+    """How long the rules had held when the pilot took over, s (NaN for a collision)."""
 
 
 @dataclass
@@ -189,6 +192,8 @@ class FlightLog:
     """Distance along the row at each take-over (a failure of the agent), m."""
     takeovers: list[Takeover] = field(default_factory=list)
     """Each failure with its tick, reasons and camera frame, in flight order (as ``failure_distances``)."""
+    alarms: int = 0
+    """Times a risk monitor alerted the pilot (``alert`` of `fly`)."""
 
     @property
     def ticks(self) -> int:
@@ -246,6 +251,8 @@ def fly(
     seed: int,
     options: dict[str, Any] | None = None,
     on_tick: TickSink | None = None,
+    alert: Callable[[dict[str, np.ndarray]], bool] | None = None,
+    alert_hold_s: float = 2.0,
 ) -> FlightLog:
     """Fly one row: under shared control, by the pilot alone, or by the agent alone.
 
@@ -258,9 +265,15 @@ def fly(
         seed: seeds the env's reset.
         options: env reset options: `FlightConditions` fields (preset, row, season, …).
         on_tick: called with every tick before it is flown (e.g. a dataset recorder).
+        alert: under shared control, a risk monitor's alarm: called with each observation
+            the agent flies on, True to alert the pilot, who stays alerted ``alert_hold_s`` s
+            after the last alarm and meanwhile reacts sooner (`WatchingPilot.update`).
+        alert_hold_s: how long an alarm keeps the pilot alerted, s.
     """
     if agent is None and pilot is None:
         raise ValueError("fly() needs an agent, a pilot, or both")
+    hold = max(1, round(alert_hold_s / pilot.ctrl_dt)) if alert is not None and pilot is not None else 0
+    alerted_for, alarming, alarms = 0, False, 0
     obs, info = env.reset(seed=seed, options=options)
     if pilot is not None:
         pilot.reset()
@@ -278,12 +291,18 @@ def fly(
             was = pilot_flying
             if not was:  # the pilot takes over on a tick the rules hold; keep the last ones that did
                 reasons = unsafe_reasons(row_state(info), speed, pilot.watch.thresholds()) or reasons
-            pilot_flying = pilot.wants_control(info, speed)
+                if alert is not None:
+                    on = bool(alert(obs))
+                    alarms += on and not alarming
+                    alarming = on
+                    alerted_for = hold if on else max(0, alerted_for - 1)
+            pilot_flying = pilot.wants_control(info, speed, alerted_for > 0)
             if pilot_flying and not was:
                 interventions += 1
                 fail.append(float(info["progress"]) - x_start)
-                takeovers.append(Takeover(len(xy), fail[-1], reasons, np.array(obs[OBS_IMAGE], copy=True)))
-                reasons = ()
+                takeovers.append(Takeover(len(xy), fail[-1], reasons, np.array(obs[OBS_IMAGE], copy=True),
+                                          pilot.watch.reaction_s))
+                reasons, alerted_for, alarming = (), 0, False
         if agent is None:  # a demonstration: the pilot's command, perturbed
             cmd = max(-1.0, min(1.0, pilot_cmd + pilot.demo_perturbation(env.sim)))  # type: ignore[union-attr,arg-type]
         elif pilot_flying:
@@ -318,4 +337,5 @@ def fly(
         int(info["row"]),
         fail,
         takeovers,
+        alarms,
     )

@@ -253,6 +253,7 @@ def report_markdown(doc: dict[str, Any]) -> str:
             for c, f in fail.items()
         ],
     )
+    out += _beyond((doc.get("beyond") or {}).get("monitor"))
     out += ["", "## Seed spread", "", "Mean ± standard deviation over the seeds of each seed's mean.", ""]
     out += _table(
         ["controller", "final intervention rate", "distance before failure (m)"],
@@ -273,6 +274,36 @@ def report_markdown(doc: dict[str, Any]) -> str:
         out += _table(["seed", *steps],
                       [[seed, *(f"{t.get(k, 0.0):.1f}" for k in steps)] for seed, t in times.items()])
     return "\n".join(out) + "\n"
+
+
+MONITOR_SCORES = {"recon": "VAE reconstruction error", "latent": "latent distance to the training frames",
+                  "ensemble": "policy ensemble's spread", "command": "|command|",
+                  "turn": "yaw turned in the last second"}
+"""The risk monitor's scores as the report names them."""
+
+
+def _beyond(monitor: dict[str, Any] | None) -> list[str]:
+    """The risk monitor's section (``beyond.monitor``), or nothing when it was not judged."""
+    if not monitor:
+        return []
+    out = ["", "## Beyond the paper: a risk monitor that foretells take-overs", ""]
+    if monitor["scores"] is None:
+        return out + [f"Not judged: {'; '.join(monitor['errors'].values())}"]
+    alarms = ", ".join(f"{a['score']} ≥ {a['threshold']:.3g}" for a in monitor["alarms"])
+    out += [f"Each score on the held-out half of each seed's VAE-loop flights: a tick is risky "
+            f"{monitor['horizon_s']:.1f} s or less before a take-over; the alarm's threshold gives at "
+            f"most {monitor['false_alarm_budget_per_100m']:g} false alarms per 100 m on the other "
+            f"half. Mean over the seeds (95 % CI), held-out take-overs per seed "
+            f"{monitor['held_out_takeovers']}; the alarm each seed chose: {alarms}.", ""]
+    rows = []
+    for name, e in monitor["scores"].items():
+        rows.append([MONITOR_SCORES.get(name, name), _cell(e["auc"], _p), _cell(e["foretold_fraction"], _pct),
+                     _cell(e["lead_time_s_median"], _ms), _cell(e["false_alarms_per_100m"], _ms)])
+    out += _table(["score", "AUC", "take-overs foretold", "median lead time (s)",
+                   "false alarms per 100 m"], rows)
+    if monitor["errors"]:
+        out += ["", f"Seeds not judged: {monitor['errors']}"]
+    return out
 
 
 def _spread(e: dict[str, Any] | None, fmt) -> str:
