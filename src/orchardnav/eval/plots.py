@@ -13,6 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.offsetbox import AnnotationBbox, OffsetImage  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from orchardnav.eval.failures import flight_orchard  # noqa: E402
 from orchardnav.eval.rollout import FlightResult  # noqa: E402
@@ -323,6 +324,7 @@ def monitor_figure(report: Mapping[str, Any], path: str | Path) -> Path:
                       f"foretold" + (f" ({100 * share:.0f} %)" if share is not None else ""), fontsize=9)
     lead_ax.set_xlabel("lead time before the take-over (s)")
     lead_ax.set_ylabel("take-overs")
+    lead_ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110, bbox_inches="tight")

@@ -277,7 +277,7 @@ def report_markdown(doc: dict[str, Any]) -> str:
 
 
 MONITOR_SCORES = {"recon": "VAE reconstruction error", "latent": "latent distance to the training frames",
-                  "ensemble": "policy ensemble's spread", "command": "|command|",
+                  "ensemble": "policy ensemble's spread", "command": "command magnitude",
                   "turn": "yaw turned in the last second"}
 """The risk monitor's scores as the report names them."""
 
