@@ -205,7 +205,7 @@ def test_the_standard_reproduction_has_the_papers_vae_and_rows() -> None:
     assert standard.loop.conditions.row_length == paper.conditions.row_length
     assert standard.loop.dronet.frame_size == 128 and standard.orchard_row_length is None
     flights = (standard.distance_flights, standard.orchard_flights_per_row, standard.speed_flights_per_row)
-    assert flights == (4, 1, 1)  # sized for one run of ≈ 2.6 h on a 2-core CPU (docs/reproduce.md)
+    assert flights == (4, 1, 1)  # one run: ≈ 2.1 h on a 2-core CPU (docs/reproduce.md)
 
 
 @pytest.mark.parametrize(

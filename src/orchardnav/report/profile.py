@@ -131,9 +131,8 @@ def standard_reproduce() -> ReproduceProfile:
     policy fitting, one pilot flight per row to start and one training flight per row and
     iteration; four distance flights a place where the paper flies ten, one flight a row in the
     unseen orchards' whole rows where it flies three (the first row's in the morning, the
-    second's in the afternoon), and one a row at each speed where it flies two. Sized from step
-    times measured on a 2-core CPU for one background run of about 2.6 hours
-    (``docs/reproduce.md``)."""
+    second's in the afternoon), and one a row at each speed where it flies two. One background
+    run: 124.5 min of steps measured on a 2-core CPU (``docs/reproduce.md``)."""
     quick = quick_profile()
     paper = paper_profile()
     loop = dataclasses.replace(
