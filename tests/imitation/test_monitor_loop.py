@@ -65,7 +65,8 @@ def test_orchardnav_monitor_assist_flies_the_same_flights_with_and_without_it(wa
     res = CliRunner().invoke(app, ["monitor", "assist", "--monitor", str(monitor), "--controller",
                                    str(watched_loop / "iter_1" / "policy"), "--out", str(tmp_path / "a"),
                                    "--rows", "2", "--flights", "1", "--row-length", "6",
-                                   "--image-size", "32", "--workers", "1", "--no-progress"])
+                                   "--image-size", "32", "--workers", "1", "--pilot", "late",
+                                   "--no-progress"])
     assert res.exit_code == 0, res.output
     rep = json.loads((tmp_path / "a" / "assist.json").read_text())
     without, with_ = rep["arms"]["without"], rep["arms"]["with"]

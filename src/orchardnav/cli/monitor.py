@@ -60,6 +60,8 @@ def assist(
     row_length: float = typer.Option(20.0, help="Row length, m."),
     image_size: int = typer.Option(96, help="Camera width and height, px."),
     seed: int = typer.Option(0, help="Seeds the flights (the same in both arms)."),
+    pilot: str = typer.Option("default", help="The simulated pilot: default, late, inconsistent or "
+                                              "fitted:DATASET (docs/dagger.md)."),
     workers: int | None = typer.Option(None, help=WORKERS_HELP),
     progress: bool = typer.Option(True, help="Progress bars (on a terminal)."),
 ) -> None:
@@ -67,12 +69,13 @@ def assist(
     the monitor (an alerted pilot reacts sooner). Prints and writes collisions, pilot ticks,
     take-overs, alarms and the spread of the pilot's reactions in each arm."""
     from orchardnav.eval.monitor import assist_check
+    from orchardnav.eval.pilot_fit import pilot_config
     from orchardnav.eval.rollout import RolloutConfig
     from orchardnav.sim.config import SimConfig
     from orchardnav.world.conditions import FlightConditions
 
-    cfg = RolloutConfig(sim=SimConfig(image_width=image_size, image_height=image_size), record=False,
-                        assist=str(monitor))
+    cfg = RolloutConfig(sim=SimConfig(image_width=image_size, image_height=image_size),
+                        pilot=pilot_config(pilot), record=False, assist=str(monitor))
     report = assist_check(controller, monitor, out, FlightConditions(row_length=row_length),
                           ints(rows, "--rows"), flights, seed, cfg, workers, progress)
     for arm, a in report["arms"].items():
