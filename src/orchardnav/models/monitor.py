@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from orchardnav.config import to_dict
@@ -47,7 +46,7 @@ from orchardnav.models.checkpoint import (
     write_run_config,
 )
 from orchardnav.models.policy import LatentPolicy, PolicyConfig
-from orchardnav.models.vae import VAE, VAEConfig, to_model_range
+from orchardnav.models.vae import VAE, VAEConfig, frame_to_model
 
 YAW_RATE = STATE_NAMES.index("yaw_rate")
 """Index of the yaw rate, rad/s, in the state vector."""
@@ -150,16 +149,8 @@ class RiskMonitor(nn.Module):
                 "turn": turn, "policy_command": command}
 
     def preprocess(self, image: np.ndarray) -> torch.Tensor:
-        """uint8 (H, W, 3) frame, any size → (1, 3, S, S) in [-1, 1] (the resize the training
-        frames had: uint8 bilinear with antialiasing)."""
-        if image.ndim != 3 or image.shape[2] != 3:
-            raise ValueError(f"expected an (H, W, 3) image, got shape {image.shape}")
-        x = torch.from_numpy(np.array(image, dtype=np.uint8)).permute(2, 0, 1)[None]
-        size = self.cfg.vae.image_size
-        if x.shape[-2:] != (size, size):
-            x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True,
-                              align_corners=False)
-        return to_model_range(x.to(self.device))
+        """uint8 (H, W, 3) frame, any size → (1, 3, S, S) in [-1, 1] (`frame_to_model`)."""
+        return frame_to_model(image, self.cfg.vae.image_size, self.device)
 
     def score(self, obs: Mapping[str, np.ndarray]) -> float:
         """This tick's alarm score (``cfg.score``) for an observation (``image``, ``state``),

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -172,6 +173,23 @@ def to_model_range(images: torch.Tensor) -> torch.Tensor:
     if images.dtype == torch.uint8:
         images = images.float() / 255.0
     return images * 2.0 - 1.0
+
+
+def frame_to_model(image: np.ndarray, size: int, device: torch.device | str = "cpu") -> torch.Tensor:
+    """uint8 (H, W, 3) camera frame, any size → (1, 3, size, size) in [-1, 1] on ``device``.
+
+    The resize is uint8 bilinear with antialiasing on the CPU: the very resize the training
+    frames had (`orchardnav.data.cache.resize_frame`), so a model sees what it was fitted on.
+    """
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f"expected an (H, W, 3) image, got shape {image.shape}")
+    if not (image.flags.writeable and image.flags.c_contiguous):
+        image = np.array(image)  # torch wants a writable array (dataset frames are not)
+    x = torch.from_numpy(image).permute(2, 0, 1)[None]  # (1, 3, H, W)
+    if x.shape[-2:] != (size, size):
+        x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True,
+                          align_corners=False)  # (1, 3, S, S) uint8
+    return to_model_range(x.to(device))  # (1, 3, S, S) in [-1, 1]
 
 
 def resize_images(images: torch.Tensor, size: int) -> torch.Tensor:

@@ -13,13 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from orchardnav.keys import OBS_IMAGE, OBS_STATE
 from orchardnav.models.checkpoint import WEIGHTS_FILE, config_of, load_weights, read_run_config
 from orchardnav.models.policy import LatentPolicy, PolicyConfig
-from orchardnav.models.vae import VAE, Encoder, VAEConfig, to_model_range
+from orchardnav.models.vae import VAE, Encoder, VAEConfig, frame_to_model
 
 NAME = "vae_controller"
 """Model name of a policy run (``orchardnav.models.registry``)."""
@@ -71,19 +70,9 @@ class VAEController(nn.Module):
         return self.policy(mu, state)
 
     def preprocess(self, image: np.ndarray) -> torch.Tensor:
-        """uint8 (H, W, 3) frame, any size → (1, 3, S, S) in [-1, 1] on the weights' device."""
-        if image.ndim != 3 or image.shape[2] != 3:
-            raise ValueError(f"expected an (H, W, 3) image, got shape {image.shape}")
-        if not (image.flags.writeable and image.flags.c_contiguous):
-            image = np.array(image)  # torch wants a writable array (dataset frames are not)
-        x = torch.from_numpy(image).permute(2, 0, 1)[None]  # (1, 3, H, W)
-        size = self.cfg.vae.image_size
-        if x.shape[-2:] != (size, size):
-            # uint8 bilinear + antialias on the CPU: the very resize the training frames had
-            # (orchardnav.data.cache.resize_frame), so the policy sees what it was fitted on.
-            x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True,
-                              align_corners=False)  # (1, 3, S, S) uint8
-        return to_model_range(x.to(self.device))  # (1, 3, S, S) in [-1, 1]
+        """uint8 (H, W, 3) frame, any size → (1, 3, S, S) in [-1, 1] on the weights' device
+        (`frame_to_model`)."""
+        return frame_to_model(image, self.cfg.vae.image_size, self.device)
 
     def reset(self) -> None:
         """No memory between ticks: nothing to forget."""
