@@ -113,3 +113,15 @@ def test_the_turn_score_is_the_yaw_rate_integrated_over_its_window():
     assert got == pytest.approx([0.5, 1.0, 0.0, 0.5, 1.0])
     mon.reset()
     assert mon.score({OBS_IMAGE: np.zeros((8, 8, 3), np.uint8), OBS_STATE: np.zeros(6)}) == 0.0
+
+
+def test_asked_for_some_scores_the_monitor_gives_those_alone_and_the_same_values():
+    mon, _, _ = _monitor()
+    x, s = _batch()
+    every = mon.scores(x, s)
+    some = mon.scores(x, s, ("command", "latent"))
+    assert list(some) == ["command", "latent"]
+    for k in some:
+        torch.testing.assert_close(some[k], every[k])
+    with pytest.raises(ValueError, match="unknown scores"):
+        mon.scores(x, s, ("guess",))

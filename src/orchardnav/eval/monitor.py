@@ -17,7 +17,6 @@ Fitting the monitor to a loop's policies and judging it on the loop's flights is
 from __future__ import annotations
 
 import json
-import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,10 +34,10 @@ from orchardnav.models.monitor import SCORES, YAW_RATE, RiskMonitor, turn_scores
 from orchardnav.models.vae import to_model_range
 from orchardnav.progress import progress_bar
 
-log = logging.getLogger(__name__)
-
 SCORE_BATCH = 256
 """Frames scored at once."""
+FRAME_SCORES: tuple[str, ...] = tuple(s for s in SCORES if s != "turn")
+"""The scores taken batch by batch; ``turn`` integrates over the whole flight instead."""
 
 
 @dataclass(frozen=True)
@@ -67,20 +66,20 @@ def score_flights(monitor: RiskMonitor, ds: FlightDataset, episodes: Sequence[in
         df = ds.episode_ticks(eid)
         frames = cache.frames(eid)  # (N, 3, S, S) uint8
         states = torch.tensor(df[list(STATE_NAMES)].to_numpy(np.float32))
-        parts: dict[str, list[np.ndarray]] = {s: [] for s in SCORES}
+        parts: dict[str, list[np.ndarray]] = {s: [] for s in FRAME_SCORES}
         for a in range(0, len(df), SCORE_BATCH):
             x = to_model_range(torch.from_numpy(np.array(frames[a:a + SCORE_BATCH])))
-            got = monitor.scores(x, states[a:a + SCORE_BATCH])
-            for s in SCORES:
+            got = monitor.scores(x, states[a:a + SCORE_BATCH], FRAME_SCORES)
+            for s in FRAME_SCORES:
                 parts[s].append(got[s].numpy().astype(np.float64))
         pilot = (df["controlled_by"] == PILOT).to_numpy()
         t = df["timestamp"].to_numpy(np.float64)
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
         dist = float(np.sum(np.abs(df["body_vx"].to_numpy(np.float64))[~pilot]) * dt)
-        scores = {s: np.concatenate(parts[s]) for s in SCORES}
+        scores = {s: np.concatenate(parts[s]) for s in FRAME_SCORES}
         scores["turn"] = turn_scores(states[:, YAW_RATE].double().numpy(), monitor.cfg.turn_window,
                                      monitor.cfg.tick_s)  # over the whole flight, not per batch
-        out.append(ScoredFlight(int(eid), scores, pilot, dt, dist))
+        out.append(ScoredFlight(int(eid), {s: scores[s] for s in SCORES}, pilot, dt, dist))
     return out
 
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -131,22 +131,31 @@ class RiskMonitor(nn.Module):
         self._yaw_rates = deque(maxlen=self.cfg.turn_window)
 
     @torch.inference_mode()
-    def scores(self, images: torch.Tensor, states: torch.Tensor) -> dict[str, torch.Tensor]:
+    def scores(self, images: torch.Tensor, states: torch.Tensor,
+               names: Sequence[str] = SCORES) -> dict[str, torch.Tensor]:
         """images: (B, 3, S, S) in [-1, 1] at the VAE's size, states: (B, 6) raw, B consecutive
-        ticks of one flight → ``{score: (B,)}`` for every score in `SCORES` (``turn`` over these
-        ticks alone: `turn_scores` takes a whole flight), and the signed command under
-        ``"policy_command"``."""
+        ticks of one flight → ``{score: (B,)}`` for each of ``names`` (default every score in
+        `SCORES`; ``turn`` over these ticks alone: `turn_scores` takes a whole flight). Only
+        what ``names`` needs is computed: the decoder for ``recon`` alone."""
+        unknown = set(names) - set(SCORES)
+        if unknown:
+            raise ValueError(f"unknown scores {sorted(unknown)}; expected some of {SCORES}")
+        out: dict[str, torch.Tensor] = {}
         mu, _ = self.vae.encode(images)  # (B, L)
-        recon = ((self.vae.decode(mu) - images) ** 2).flatten(1).mean(1)  # (B,)
-        dist = torch.cdist(mu, self.reference)  # (B, R)
-        near = dist.topk(self.cfg.knn, dim=1, largest=False).values.mean(1)  # (B,)
-        members = self.policy.member_commands(mu, states)  # (K, B)
-        command = members.mean(0)
-        spread = members.std(0, unbiased=False) if members.shape[0] > 1 else torch.zeros_like(command)
-        turn = torch.from_numpy(turn_scores(states[:, YAW_RATE].double().cpu().numpy(),
-                                            self.cfg.turn_window, self.cfg.tick_s)).to(command)
-        return {"recon": recon, "latent": near, "ensemble": spread, "command": command.abs(),
-                "turn": turn, "policy_command": command}
+        if "recon" in names:
+            out["recon"] = ((self.vae.decode(mu) - images) ** 2).flatten(1).mean(1)  # (B,)
+        if "latent" in names:
+            dist = torch.cdist(mu, self.reference)  # (B, R)
+            out["latent"] = dist.topk(self.cfg.knn, dim=1, largest=False).values.mean(1)  # (B,)
+        if "ensemble" in names or "command" in names:
+            members = self.policy.member_commands(mu, states)  # (K, B)
+            out["command"] = members.mean(0).abs()
+            out["ensemble"] = (members.std(0, unbiased=False) if members.shape[0] > 1
+                               else torch.zeros_like(out["command"]))
+        if "turn" in names:
+            out["turn"] = torch.from_numpy(turn_scores(states[:, YAW_RATE].double().cpu().numpy(),
+                                                       self.cfg.turn_window, self.cfg.tick_s)).to(mu)
+        return {name: out[name] for name in names}
 
     def preprocess(self, image: np.ndarray) -> torch.Tensor:
         """uint8 (H, W, 3) frame, any size → (1, 3, S, S) in [-1, 1] (`frame_to_model`)."""
@@ -160,7 +169,7 @@ class RiskMonitor(nn.Module):
         if self.cfg.score == "turn":  # the gyro alone: no frame to encode
             return abs(sum(self._yaw_rates)) * self.cfg.tick_s
         image = self.preprocess(np.asarray(obs[OBS_IMAGE]))
-        got = self.scores(image, torch.as_tensor(state, device=self.device).reshape(1, -1))
+        got = self.scores(image, torch.as_tensor(state, device=self.device).reshape(1, -1), (self.cfg.score,))
         return float(got[self.cfg.score][0])
 
     def alarm(self, score: float) -> bool:
