@@ -129,7 +129,8 @@ def alarm_counts(score: np.ndarray, pilot: np.ndarray, threshold: float, horizon
         raise ValueError(f"score {score.shape} and pilot {pilot.shape} must have one shape")
     on = (score >= threshold) & ~pilot
     leads = []
-    for k in takeover_ticks(pilot):
+    takeovers = takeover_ticks(pilot)
+    for k in takeovers:
         start = k - 1
         while start > 0 and not pilot[start - 1] and k - start < horizon:
             start -= 1  # the window: at most `horizon` agent ticks right before the take-over
@@ -139,7 +140,7 @@ def alarm_counts(score: np.ndarray, pilot: np.ndarray, threshold: float, horizon
     starts = alarm_ticks(score, pilot, threshold, horizon)
     ahead = _until_takeover(pilot)
     false = int(np.sum(ahead[starts] > horizon)) if starts.size else 0
-    return AlarmCounts(len(takeover_ticks(pilot)), tuple(leads), int(starts.size), false,
+    return AlarmCounts(len(takeovers), tuple(leads), int(starts.size), false,
                        float(agent_distance_m))
 
 

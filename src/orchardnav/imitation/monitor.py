@@ -76,9 +76,9 @@ def monitor_loop(workdir: str | Path, out: str | Path, iterations: Sequence[int]
         raise OrchardNavError(f"need horizon_s > 0 and budget_per_100m ≥ 0, got {horizon_s}, "
                               f"{budget_per_100m}")
     ds = FlightDataset(workdir / "dataset")
+    flown = {k: loop_flights(ds, k + 1) for k in range(64) if (workdir / f"iter_{k}" / "policy").is_dir()}
     if iterations is None:
-        iterations = [k for k in range(64) if (workdir / f"iter_{k}" / "policy").is_dir()
-                      and loop_flights(ds, k + 1)]
+        iterations = [k for k, episodes in flown.items() if episodes]
     if not iterations:
         raise OrchardNavError(f"{workdir}: no policy with recorded flights after it "
                               "(run an iteration ≥ 1)")
@@ -89,7 +89,7 @@ def monitor_loop(workdir: str | Path, out: str | Path, iterations: Sequence[int]
         policy_run = workdir / f"iter_{k}" / "policy"
         if not policy_run.is_dir():
             raise OrchardNavError(f"{policy_run}: no such policy run (iteration {k})")
-        episodes = loop_flights(ds, k + 1)
+        episodes = flown[k]
         if not episodes:
             raise OrchardNavError(f"{workdir}: iteration {k + 1} has no agent flights to judge "
                                   f"iter_{k}/policy on")
