@@ -135,9 +135,10 @@ class OnboardLoop:
         meta: the recorded episode's metadata.
         log: where status lines go.
         monitor: a risk monitor (`orchardnav.models.monitor.RiskMonitor`: ``reset()``,
-            ``score(obs)``, ``alarm(score)``) run on every new frame while the agent flies: when it alarms, a
-            STATUSTEXT warning goes to the ground station (again every ``cfg.warn_every_s``
-            while it stays on). Its time counts in the inference watchdog's.
+            ``score(obs)``, ``alarm(score)``) that scores every new frame (recorded as
+            ``risk_score``); when it alarms while the agent flies, a STATUSTEXT warning goes to
+            the ground station (again every ``cfg.warn_every_s`` while it stays on). Its time
+            counts in the inference watchdog's.
     """
 
     def __init__(self, link: MavLink, camera: CameraSource, controller: Controller, autopilot: Autopilot,

@@ -142,11 +142,11 @@ class SimVehicle:
         self.state = VehicleState()
         self.faults = Faults()
         self.setpoint_log: deque[tuple[float, float, float, float]] = deque(maxlen=100_000)
+        """(arrival time on ``time.monotonic``, s; vx, vy, m/s; yaw rate, rad/s; NED) of the last
+        setpoints received."""
         self.status_received: list[tuple[float, int, str]] = []
         """(time, s; severity; text) of every STATUSTEXT the onboard computer sent (the ground
         station's view of its warnings)."""
-        """(arrival time on ``time.monotonic``, s; vx, vy, m/s; yaw rate, rad/s; NED) of the last
-        setpoints received."""
         self.state.hold_height = float(self.sim.data.qpos[2])
         self.intervals = {STREAMS[n]: self.cfg.ctrl_dt for n in ("ATTITUDE", "LOCAL_POSITION_NED",
                                                                   "ALTITUDE", "RC_CHANNELS")}
