@@ -171,6 +171,22 @@ def test_shared_control_pilot_rescues_a_straight_flyer():
         assert t.frame is not ticks[t.tick].image
 
 
+def test_a_monitor_watches_every_tick_but_alerts_only_while_the_agent_flies():
+    env = OrchardRowEnv(sim_config=SimConfig(image_width=16, image_height=16))
+    seen = []
+
+    def alert(obs):
+        seen.append(obs)
+        return True  # alarms on every tick
+
+    log = fly(env, ConstantController(0.4), SimulatedPilot(seed=1), seed=0,
+              options={"row": 2, "row_length": 20.0}, alert=alert)
+    env.close()
+    assert log.pilot_ticks > 0 and len(seen) == log.ticks  # the pilot's ticks are scored too
+    stretches = int(np.sum(~log.pilot[1:] & log.pilot[:-1])) + (not log.pilot[0])  # agent stretches
+    assert log.alarms == stretches  # one alarm per stretch the agent flew, none while the pilot flew
+
+
 def _demonstration(std: float, seed: int) -> tuple[np.ndarray, np.ndarray, object]:
     env = OrchardRowEnv(sim_config=SimConfig(image_width=16, image_height=16))
     ticks: list[dict] = []

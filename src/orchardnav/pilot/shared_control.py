@@ -265,8 +265,9 @@ def fly(
         seed: seeds the env's reset.
         options: env reset options: `FlightConditions` fields (preset, row, season, …).
         on_tick: called with every tick before it is flown (e.g. a dataset recorder).
-        alert: under shared control, a risk monitor's alarm: called with each observation
-            the agent flies on, True to alert the pilot, who stays alerted ``alert_hold_s`` s
+        alert: under shared control, a risk monitor's alarm: called with every observation
+            (the pilot's ticks too, so a score's history is the whole flight's); True on a
+            tick the agent flies alerts the pilot, who stays alerted ``alert_hold_s`` s
             after the last alarm and meanwhile reacts sooner (`WatchingPilot.update`).
         alert_hold_s: how long an alarm keeps the pilot alerted, s.
     """
@@ -289,10 +290,12 @@ def fly(
         pilot_cmd = pilot.command(env.sim) if pilot is not None else math.nan  # type: ignore[arg-type]
         if agent is not None and pilot is not None:
             was = pilot_flying
+            # the monitor watches every tick (its score may carry a history), but alarms only
+            # while the agent flies
+            on = bool(alert(obs)) if alert is not None else False
             if not was:  # the pilot takes over on a tick the rules hold; keep the last ones that did
                 reasons = unsafe_reasons(row_state(info), speed, pilot.watch.thresholds()) or reasons
                 if alert is not None:
-                    on = bool(alert(obs))
                     alarms += on and not alarming
                     alarming = on
                     alerted_for = hold if on else max(0, alerted_for - 1)
