@@ -58,6 +58,8 @@ def assist(
     rows: str = typer.Option("6,7", help="Comma-separated rows (mixed: 0-5 train, 6-7 unseen)."),
     flights: int = typer.Option(4, help="Flights per row, each flown with and without the monitor."),
     row_length: float = typer.Option(20.0, help="Row length, m."),
+    missing_rate: float | None = typer.Option(None, help="Probability that a tree is missing, in [0, 1); "
+                                                         "default: the preset's."),
     image_size: int = typer.Option(96, help="Camera width and height, px."),
     seed: int = typer.Option(0, help="Seeds the flights (the same in both arms)."),
     pilot: str = typer.Option("default", help="The simulated pilot: default, late, inconsistent or "
@@ -76,8 +78,9 @@ def assist(
 
     cfg = RolloutConfig(sim=SimConfig(image_width=image_size, image_height=image_size),
                         pilot=pilot_config(pilot), record=False, assist=str(monitor))
-    report = assist_check(controller, monitor, out, FlightConditions(row_length=row_length),
-                          ints(rows, "--rows"), flights, seed, cfg, workers, progress)
+    conditions = FlightConditions(row_length=row_length, missing_rate=missing_rate)
+    report = assist_check(controller, monitor, out, conditions, ints(rows, "--rows"), flights, seed, cfg,
+                          workers, progress)
     for arm, a in report["arms"].items():
         spread = "-" if a["reaction_s_std"] is None else f"{a['reaction_s_std']:.3f}"
         typer.echo(f"{arm:>7}: {a['collisions']} collisions, {a['pilot_ticks']} pilot ticks of {a['ticks']}, "
