@@ -56,3 +56,15 @@ def test_config_rejects_bad_values():
         PolicyConfig(hidden=())
     with pytest.raises(ValueError, match="-1"):
         PolicyConfig(latent_dim=-1)
+
+
+def test_a_memory_policy_stacks_its_latents_and_rejects_bad_history():
+    cfg = PolicyConfig(latent_dim=8, hidden=(16,), history=4, history_stride=5)
+    assert cfg.history_offsets == (0, 5, 10, 15)
+    policy = LatentPolicy(cfg)
+    assert policy.mlp[0].in_features == 4 * 8 + cfg.state_dim
+    assert policy(torch.zeros(3, 32), torch.zeros(3, cfg.state_dim)).shape == (3,)
+    with pytest.raises(ValueError, match="history must"):
+        PolicyConfig(history=0)
+    with pytest.raises(ValueError, match="history_stride"):
+        PolicyConfig(history_stride=0)

@@ -96,3 +96,40 @@ def test_resize_matches_the_training_frame_cache():
     ctrl = VAEController()
     want = torch.from_numpy(resize_frame(image, 128)).float() / 255.0 * 2 - 1
     assert torch.equal(ctrl.preprocess(image)[0], want)
+
+
+MEMORY = VAEControllerConfig(SMALL.vae, PolicyConfig(latent_dim=8, hidden=(16, 16), history=3,
+                                                     history_stride=2))
+
+
+def test_a_memory_policy_reads_the_latents_of_earlier_ticks_newest_first():
+    torch.manual_seed(0)
+    ctrl = VAEController(MEMORY)
+    assert ctrl.has_memory and ctrl.policy.mlp[0].in_features == 3 * 8 + STATE_DIM
+    obs = [_obs(32, 32, seed=i) for i in range(6)]
+    ctrl.reset()
+    flown = [ctrl.select_action(o) for o in obs]
+    with torch.no_grad():
+        mus = [ctrl.encoder(ctrl.preprocess(o[OBS_IMAGE]))[0] for o in obs]  # (1, L) each
+        for t, o in enumerate(obs):
+            past = torch.cat([mus[max(t - 2, 0)], mus[max(t - 4, 0)]], dim=-1)  # ticks t-2, t-4
+            state = torch.as_tensor(o[OBS_STATE]).reshape(1, -1)
+            expected = float(ctrl(ctrl.preprocess(o[OBS_IMAGE]), state, past)[0].clamp(-1, 1))
+            assert flown[t] == pytest.approx(expected, abs=1e-6)
+    # the first tick's memory is its own frame, and reset forgets the flight
+    ctrl.reset()
+    fresh = ctrl.select_action(obs[5])
+    state5 = torch.as_tensor(obs[5][OBS_STATE]).reshape(1, -1)
+    with torch.no_grad():
+        assert fresh == pytest.approx(float(ctrl(ctrl.preprocess(obs[5][OBS_IMAGE]), state5)[0]), abs=1e-6)
+    assert abs(fresh - flown[5]) > 1e-6  # what it remembered changed its command
+
+
+def test_a_memory_policy_has_no_onnx_form():
+    from orchardnav.errors import OrchardNavError
+    from orchardnav.models.onnx_export import export_graph, exportable
+
+    ctrl = VAEController(MEMORY)
+    assert not exportable(ctrl) and exportable(VAEController(SMALL))
+    with pytest.raises(OrchardNavError, match="memory"):
+        export_graph(ctrl)

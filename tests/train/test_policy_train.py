@@ -177,3 +177,42 @@ def test_take_overs_can_weigh_more(vae_run, tiny_dataset, tmp_path, monkeypatch)
     assert not torch.equal(wa["policy.mlp.0.weight"], wb["policy.mlp.0.weight"])
     with pytest.raises(ValueError, match="intervention_weight"):
         PolicyTrainConfig(intervention_weight=0.0)
+
+
+def test_a_memory_policy_learns_from_the_frames_before_each_demonstration(vae_run, tiny_dataset, tmp_path,
+                                                                          monkeypatch):
+    import orchardnav.train.policy as tp
+    from orchardnav.data.reader import FlightDataset
+    from orchardnav.data.torch import TickFrames
+    from orchardnav.models.policy import PolicyConfig
+    from orchardnav.models.vae import to_model_range
+
+    seen = {}
+    real = tp.Trainer
+
+    def spy(task, tcfg, train_set, *a, **k):
+        seen["set"] = train_set
+        return real(task, tcfg, train_set, *a, **k)
+
+    monkeypatch.setattr(tp, "Trainer", spy)
+    cfg = tiny_policy_cfg(epochs=1, val_fraction=0.0)
+    cfg = dataclasses.replace(cfg, model=PolicyConfig(hidden=(32, 32), history=3, history_stride=2))
+    ctrl = load_controller(train_policy(vae_run, tiny_dataset, tmp_path / "m", cfg))
+    assert ctrl.has_memory and ctrl.cfg.policy.history_offsets == (0, 2, 4)
+    latents = seen["set"]
+    assert latents.mu.shape == (len(latents), 2, 3 * 8)  # (N, original and mirror, H·L)
+    # sample 5 is episode 0's tick 6 (ticks 3, 7, … are the agent's): it remembers ticks 4 and 2
+    ds = FlightDataset(tiny_dataset)
+    frames = TickFrames(ds, [(0, np.array([6, 4, 2]))], size=ctrl.cfg.vae.image_size)
+    with torch.no_grad():
+        mu, _ = ctrl.encoder(to_model_range(torch.stack([frames[i] for i in range(3)])))
+    assert torch.allclose(latents.mu[5, 0], mu.reshape(-1), atol=1e-5)
+    # the first tick remembers itself
+    first = latents.mu[0, 0].reshape(3, 8)
+    assert torch.allclose(first[1], first[0]) and torch.allclose(first[2], first[0])
+    ctrl.reset()
+    a = ctrl.select_action({OBS_IMAGE: bar_frame(0.3, np.random.default_rng(0)),
+                            OBS_STATE: np.zeros(6, np.float32)})
+    assert -1.0 <= a <= 1.0
+    with pytest.raises(ValueError, match="precompute_latents"):
+        dataclasses.replace(cfg, precompute_latents=False)

@@ -104,6 +104,11 @@ class _CachedFrames(Dataset):
         i = self._check(i)
         return self.episode_ids[self._slot[i]], int(self._tick[i])
 
+    def sample_ticks(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every sample's (episode id (N,), tick index (N,)), in sample order."""
+        ids = np.asarray(self.episode_ids, dtype=np.int64)
+        return ids[self._slot] if len(ids) else np.zeros(0, np.int64), self._tick.astype(np.int64)
+
 
 class ImageFrames(_CachedFrames):
     """Every frame of the chosen episodes, for fitting the VAE.
@@ -127,6 +132,26 @@ class ImageFrames(_CachedFrames):
         progress: bool = True,
     ) -> None:
         super().__init__(ds, ds.select_mask(episodes=episodes), size, cache_dir, progress)
+
+    def __getitem__(self, i: int) -> torch.Tensor:
+        return self._image(self._check(i))
+
+
+class TickFrames(_CachedFrames):
+    """The frames of chosen ticks: ``selection`` is [(episode id, tick indices)].
+
+    Items: uint8 tensor (3, size, size) RGB, in the selection's order.
+    """
+
+    def __init__(
+        self,
+        ds: FlightDataset,
+        selection: list[tuple[int, np.ndarray]],
+        size: int = 128,
+        cache_dir: str | Path | None = None,
+        progress: bool = False,
+    ) -> None:
+        super().__init__(ds, selection, size, cache_dir, progress)
 
     def __getitem__(self, i: int) -> torch.Tensor:
         return self._image(self._check(i))

@@ -85,6 +85,9 @@ class MonitorConfig:
         if self.policy.latent_dim != self.vae.latent_dim:
             raise ValueError(f"policy.latent_dim ({self.policy.latent_dim}) must equal "
                              f"vae.latent_dim ({self.vae.latent_dim})")
+        if self.policy.history > 1:
+            raise ValueError(f"the risk monitor reads one frame a tick; a policy with a memory "
+                             f"(history {self.policy.history}) has no per-frame command to score")
         if self.turn_window < 1 or not self.tick_s > 0:
             raise ValueError(f"need turn_window >= 1 and tick_s > 0, got {self.turn_window}, {self.tick_s}")
         if math.isnan(self.threshold):

@@ -47,13 +47,20 @@ FP32_TOLERANCE = 1e-4
 
 
 def exportable(controller: Any) -> bool:
-    """True for a loaded controller with an ONNX form (the VAE controller, DroNet)."""
-    return isinstance(controller, (VAEController, DroNetController))
+    """True for a loaded controller with an ONNX form (the VAE controller without a memory,
+    DroNet)."""
+    if isinstance(controller, VAEController):
+        return not controller.has_memory
+    return isinstance(controller, DroNetController)
 
 
 def export_graph(controller: Any) -> torch.nn.Module:
     """The exported module of a loaded controller; ross2013 and others are refused."""
     if isinstance(controller, VAEController):
+        if controller.has_memory:
+            raise OrchardNavError(
+                f"a VAE controller with a memory (history {controller.cfg.policy.history}) has no ONNX "
+                "form: its graph reads one frame; fly its run folder as it is (--runtime torch)")
         return VAEControllerGraph(controller)
     if isinstance(controller, DroNetController):
         return DroNetGraph(controller)

@@ -3,6 +3,9 @@
 An MLP with two hidden layers of 256 ReLU units and a tanh output, trained by MSE to the
 pilot's command. The state is normalised inside the module by a `StateNormalizer` whose mean
 and std are buffers, so they travel in the checkpoint with the weights.
+
+With ``PolicyConfig.history`` > 1 the policy has a short memory: it reads this tick's latent
+and ``history - 1`` earlier ones, ``history_stride`` ticks apart, stacked (the paper: none).
 """
 
 from __future__ import annotations
@@ -31,8 +34,17 @@ class PolicyConfig:
     ensemble: int = 1
     """Independently initialised MLPs whose commands are averaged (paper: 1). Each is fitted
     to the pilot's command on its own; the mean is what flies."""
+    history: int = 1
+    """Latents the policy reads: this tick's and ``history - 1`` earlier ones (paper: 1, no
+    memory). A flight's first ticks repeat its first frame where no earlier one exists."""
+    history_stride: int = 15
+    """Ticks between the remembered latents (15 at 30 Hz: 0.5 s)."""
 
     def __post_init__(self) -> None:
+        if self.history < 1:
+            raise ValueError(f"history must be >= 1, got {self.history}")
+        if self.history_stride < 1:
+            raise ValueError(f"history_stride must be >= 1, got {self.history_stride}")
         if self.ensemble < 1:
             raise ValueError(f"ensemble must be >= 1, got {self.ensemble}")
         unknown = set(self.state_inputs) - set(STATE_NAMES)
@@ -44,6 +56,11 @@ class PolicyConfig:
             raise ValueError(f"state_dim must be >= 0, got {self.state_dim}")
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise ValueError(f"hidden must be one or more positive widths, got {self.hidden}")
+
+    @property
+    def history_offsets(self) -> tuple[int, ...]:
+        """How many ticks back each stacked latent is, newest first: (0, stride, 2·stride, …)."""
+        return tuple(j * self.history_stride for j in range(self.history))
 
 
 class StateNormalizer(nn.Module):
@@ -88,7 +105,7 @@ class LatentPolicy(nn.Module):
 
         def mlp() -> nn.Sequential:
             layers: list[nn.Module] = []
-            width = self.cfg.latent_dim + self.cfg.state_dim
+            width = self.cfg.latent_dim * self.cfg.history + self.cfg.state_dim
             for h in self.cfg.hidden:
                 layers += [nn.Linear(width, h), nn.ReLU()]
                 width = h
@@ -101,14 +118,15 @@ class LatentPolicy(nn.Module):
         self.register_buffer("state_mask", torch.tensor(keep, dtype=torch.float32), persistent=False)
 
     def member_commands(self, z: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """z: (B, latent_dim), state: (B, state_dim) raw → (K, B) each member's command."""
+        """z: (B, history·latent_dim), the latents stacked newest first (`history_offsets`),
+        state: (B, state_dim) raw → (K, B) each member's command."""
         s = self.normalizer(state.to(z.dtype)) * self.state_mask.to(z.dtype)  # (B, 6)
-        x = torch.cat([z, s], dim=-1)  # (B, L + 6)
+        x = torch.cat([z, s], dim=-1)  # (B, H·L + 6)
         members = [self.mlp] if isinstance(self.mlp, nn.Sequential) else list(self.mlp)
         return torch.stack([m(x).squeeze(-1) for m in members])
 
     def forward(self, z: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """z: (B, latent_dim), state: (B, state_dim) raw → (B,) command in [-1, 1]."""
+        """z: (B, history·latent_dim), state: (B, state_dim) raw → (B,) command in [-1, 1]."""
         return self.member_commands(z, state).mean(0)
 
 

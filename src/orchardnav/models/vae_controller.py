@@ -2,11 +2,14 @@
 
 One module holds both parts, so a policy run's ``model.safetensors`` is the whole controller
 (encoder, policy and the state normalisation) and loads without the VAE run it came from.
-At inference the latent is μ, not a sample (the authors' field code).
+At inference the latent is μ, not a sample (the authors' field code). A policy with a memory
+(``PolicyConfig.history`` > 1) reads μ of earlier ticks too; the controller keeps them between
+`select_action` calls of one flight (`reset` forgets them).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +52,8 @@ class VAEController(nn.Module):
         self.cfg = cfg or VAEControllerConfig()
         self.encoder = Encoder(self.cfg.vae)
         self.policy = LatentPolicy(self.cfg.policy)
+        span = self.cfg.policy.history_offsets[-1] + 1
+        self._latents: deque[torch.Tensor] = deque(maxlen=span)  # (1, L) μ of the last ticks
         self.eval()
 
     @classmethod
@@ -64,9 +69,21 @@ class VAEController(nn.Module):
         """Where the weights are."""
         return next(self.parameters()).device
 
-    def forward(self, image: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """image: (B, 3, S, S) in [-1, 1] at the VAE's size, state: (B, 6) raw → (B,) command."""
+    @property
+    def has_memory(self) -> bool:
+        """Whether the policy reads earlier ticks' latents (``PolicyConfig.history`` > 1)."""
+        return self.cfg.policy.history > 1
+
+    def forward(self, image: torch.Tensor, state: torch.Tensor,
+                past: torch.Tensor | None = None) -> torch.Tensor:
+        """image: (B, 3, S, S) in [-1, 1] at the VAE's size, state: (B, 6) raw → (B,) command.
+
+        ``past``: (B, (history - 1)·L) μ of the earlier ticks, newest first (a policy with a
+        memory); None: this frame's μ stands for them (a flight's first tick)."""
         mu, _ = self.encoder(image)  # (B, L); μ, no sampling at inference
+        if self.has_memory:
+            past = mu.repeat(1, self.cfg.policy.history - 1) if past is None else past.to(mu.dtype)
+            mu = torch.cat([mu, past], dim=-1)
         return self.policy(mu, state)
 
     def preprocess(self, image: np.ndarray) -> torch.Tensor:
@@ -75,17 +92,24 @@ class VAEController(nn.Module):
         return frame_to_model(image, self.cfg.vae.image_size, self.device)
 
     def reset(self) -> None:
-        """No memory between ticks: nothing to forget."""
+        """Forget the earlier ticks' latents (a new flight); the paper's policy has none."""
+        self._latents.clear()
 
     @torch.inference_mode()
     def select_action(self, obs: Mapping[str, np.ndarray]) -> float:
-        """The command for this tick, in [-1, 1]."""
+        """The command for this tick, in [-1, 1] (one call per tick of a flight)."""
         if self.training:
             self.eval()
         image = self.preprocess(np.asarray(obs[OBS_IMAGE]))
         # a copy: a recorded state may be a read-only view
-        state = torch.as_tensor(np.array(obs[OBS_STATE], dtype=np.float32), device=self.device)
-        return float(self(image, state.reshape(1, -1))[0].clamp(-1.0, 1.0))
+        state = torch.as_tensor(np.array(obs[OBS_STATE], dtype=np.float32), device=self.device).reshape(1, -1)
+        if not self.has_memory:
+            return float(self(image, state)[0].clamp(-1.0, 1.0))
+        mu, _ = self.encoder(image)  # (1, L)
+        self._latents.append(mu)
+        held = len(self._latents)  # the oldest held stands for ticks before the flight's first
+        z = torch.cat([self._latents[max(held - 1 - k, 0)] for k in self.cfg.policy.history_offsets], dim=-1)
+        return float(self.policy(z, state)[0].clamp(-1.0, 1.0))
 
 
 def load_vae_controller(run_dir: str | Path, device: str = "cpu") -> VAEController:

@@ -3,6 +3,8 @@
 This is the roll-out of intervention-based imitation learning (paper, Algorithm 1): every
 tick is labelled with who flew it; the pilot's command is known on every tick (the expert
 is queried even while the agent flies), but only pilot-flown ticks become demonstrations.
+The agent is queried on every tick too, the pilot's included, as onboard (`deploy.onboard`):
+a controller with a memory remembers the whole flight, not only its own stretches.
 """
 
 from __future__ import annotations
@@ -308,10 +310,11 @@ def fly(
                 reasons, alerted_for, alarming = (), 0, False
         if agent is None:  # a demonstration: the pilot's command, perturbed
             cmd = max(-1.0, min(1.0, pilot_cmd + pilot.demo_perturbation(env.sim)))  # type: ignore[union-attr,arg-type]
-        elif pilot_flying:
-            cmd = pilot_cmd
-        else:
-            cmd = float(np.clip(agent.select_action(obs), -1.0, 1.0))
+        else:  # the agent sees every tick, the pilot's too (a memory, as onboard), flies its own
+            agent_cmd = float(np.clip(agent.select_action(obs), -1.0, 1.0))
+            if not math.isfinite(agent_cmd):
+                raise ValueError(f"controller returned a non-finite command {agent_cmd}")
+            cmd = pilot_cmd if pilot_flying else agent_cmd
         if not math.isfinite(cmd):
             raise ValueError(f"controller returned a non-finite command {cmd}")
         if on_tick is not None:

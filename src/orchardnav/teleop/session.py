@@ -312,12 +312,12 @@ def fly_row(
                 was = flying
                 flying = pilot.wants_control(info, sim.speed)
                 takeovers_sim += int(flying and not was)
-        if controller is None and human is None:  # the simulated pilot's demonstration, perturbed
-            command = max(-1.0, min(1.0, pilot_cmd + pilot.demo_perturbation(sim)))  # type: ignore[union-attr]
-        elif flying:
-            command = pilot_cmd
-        else:
-            command = float(np.clip(controller.select_action(obs), -1.0, 1.0))  # type: ignore[union-attr]
+        if controller is None:  # a demonstration: the person's, or the simulated pilot's perturbed
+            command = pilot_cmd if human is not None else max(
+                -1.0, min(1.0, pilot_cmd + pilot.demo_perturbation(sim)))  # type: ignore[union-attr]
+        else:  # the agent sees every tick, the pilot's too (a memory), as in `fly`
+            agent_cmd = float(np.clip(controller.select_action(obs), -1.0, 1.0))
+            command = pilot_cmd if flying else agent_cmd
         if not math.isfinite(command):
             raise OrchardNavError(f"the controller returned a non-finite command {command}")
         if recorder is not None:

@@ -24,11 +24,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
 from orchardnav.config import to_dict
 from orchardnav.data.augment import AugmentConfig, augment_batch
+from orchardnav.data.torch import Demonstrations, TickFrames
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import PILOT, STATE_FLIP_SIGN
 from orchardnav.models.checkpoint import WEIGHTS_FILE, Provenance, RunConfig, save_weights
@@ -84,15 +86,17 @@ class PolicyTrainConfig:
             raise ValueError(f"intervention_weight must be > 0, got {self.intervention_weight}")
         if self.intervention_weight != 1.0 and not self.precompute_latents:
             raise ValueError("intervention_weight needs precompute_latents")
+        if self.model.history > 1 and not self.precompute_latents:
+            raise ValueError("a policy with a memory (model.history > 1) needs precompute_latents")
 
 
 class LatentBatch(NamedTuple):
     """A prepared policy batch."""
 
     mu: torch.Tensor
-    """(B, L) posterior mean of each (possibly mirrored) frame."""
+    """(B, H·L) posterior mean of each (possibly mirrored) frame and its remembered ones."""
     logvar: torch.Tensor
-    """(B, L) posterior log variance."""
+    """(B, H·L) posterior log variance."""
     state: torch.Tensor
     """(B, 6) raw state, mirrored where the frame is."""
     command: torch.Tensor
@@ -104,8 +108,8 @@ class LatentBatch(NamedTuple):
 class LatentSet(Dataset):
     """Precomputed latents of the frames and their mirrors, with states, commands and weights.
 
-    Items: (mu (V, L), logvar (V, L), state (6,), command (), weight ()) with V = 2 (original,
-    mirror) or 1 (original only).
+    Items: (mu (V, H·L), logvar (V, H·L), state (6,), command (), weight ()) with V = 2
+    (original, mirror) or 1 (original only), H the policy's ``history`` latents stacked.
     """
 
     def __init__(self, mu, logvar, states, commands, weights=None) -> None:
@@ -120,32 +124,75 @@ class LatentSet(Dataset):
 
 
 @torch.no_grad()
-def encode_demonstrations(
+def encode_frames(
     encoder: torch.nn.Module,
-    demos: Dataset,
+    frames: Dataset,
     device: torch.device,
     mirror: bool,
     batch_size: int = 256,
     num_workers: int = 0,
     amp: torch.dtype | None = None,
     progress: bool = False,
-) -> LatentSet:
-    """μ, log σ² of every demonstration frame (and of its mirror image when ``mirror``)."""
-
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """μ, log σ² (M, V, L) of every frame of ``frames`` (items uint8 (3, S, S)), V = 2 with its
+    mirror image when ``mirror``, else 1."""
     encoder.eval()
-    mus, logvars, states, commands = [], [], [], []
-    loader = DataLoader(demos, batch_size=batch_size, shuffle=False, num_workers=num_workers,
+    mus, logvars = [], []
+    loader = DataLoader(frames, batch_size=batch_size, shuffle=False, num_workers=num_workers,
                         pin_memory=device.type == "cuda")
-    for sample in progress_bar(loader, desc="encode", disable=not progress, leave=False):
-        x = to_model_range(sample.image.to(device, non_blocking=True))  # (B, 3, S, S)
+    for images in progress_bar(loader, desc="encode", disable=not progress, leave=False):
+        x = to_model_range(images.to(device, non_blocking=True))  # (B, 3, S, S)
         views = [x, x.flip(-1)] if mirror else [x]
         with torch.autocast(device.type, dtype=amp) if amp else _null():
             out = [encoder(v) for v in views]
         mus.append(torch.stack([m.float() for m, _ in out], dim=1).cpu())  # (B, V, L)
         logvars.append(torch.stack([lv.float() for _, lv in out], dim=1).cpu())
-        states.append(sample.state.float())
-        commands.append(sample.command.float())
-    return LatentSet(torch.cat(mus), torch.cat(logvars), torch.cat(states), torch.cat(commands))
+    if not mus:
+        return torch.zeros(0, 1 + mirror, 0), torch.zeros(0, 1 + mirror, 0)
+    return torch.cat(mus), torch.cat(logvars)
+
+
+def history_ticks(ticks: np.ndarray, offsets: tuple[int, ...]) -> np.ndarray:
+    """(N, H) tick index of each of ``offsets`` ticks before each of (N,) ``ticks`` of one
+    episode, the episode's first tick where it starts later."""
+    return np.maximum(np.asarray(ticks)[:, None] - np.asarray(offsets)[None, :], 0)
+
+
+@torch.no_grad()
+def encode_demonstrations(
+    encoder: torch.nn.Module,
+    demos: Demonstrations,
+    device: torch.device,
+    mirror: bool,
+    offsets: tuple[int, ...] = (0,),
+    batch_size: int = 256,
+    num_workers: int = 0,
+    amp: torch.dtype | None = None,
+    progress: bool = False,
+) -> LatentSet:
+    """μ, log σ² of every demonstration frame (and of its mirror image when ``mirror``), with
+    those of the frames ``offsets`` ticks earlier in its flight stacked after it, newest first
+    (``PolicyConfig.history_offsets``; the earlier frames may be the agent's). Each frame is
+    encoded once, however many samples remember it."""
+    eids, ticks = demos.sample_ticks()  # (N,), (N,)
+    needed = np.zeros((len(ticks), len(offsets)), np.int64)  # (N, H) row of each frame in `frames`
+    selection, start = [], 0
+    for eid in dict.fromkeys(eids.tolist()):  # the episodes, in sample order
+        mine = np.flatnonzero(eids == eid)
+        past = history_ticks(ticks[mine], offsets)  # (n, H)
+        unique = np.unique(past)
+        selection.append((int(eid), unique))
+        needed[mine] = start + np.searchsorted(unique, past)
+        start += len(unique)
+    frames = TickFrames(demos.ds, selection, demos.size, demos.cache.dir.parent)
+    mu, logvar = encode_frames(encoder, frames, device, mirror, batch_size, num_workers, amp, progress)
+    idx = torch.from_numpy(needed)  # (N, H)
+    n, h = idx.shape
+
+    def stacked(t: torch.Tensor) -> torch.Tensor:  # (M, V, L) → (N, V, H·L)
+        return t[idx.reshape(-1)].reshape(n, h, t.shape[1], -1).transpose(1, 2).reshape(n, t.shape[1], -1)
+
+    return LatentSet(stacked(mu), stacked(logvar), demos.states.float(), demos.commands.float())
 
 
 def shuffled_commands(commands: torch.Tensor, seed: int) -> torch.Tensor:
@@ -307,10 +354,11 @@ def train_policy(
         # on a CPU the latents stay float32 unless asked: the flying controller encodes in it
         amp = amp_dtype(device, tcfg.amp, convolutional=False)
         workers = max(tcfg.num_workers, 0)
-        train_set = encode_demonstrations(ctrl.encoder, train_demos, device, mirror,
+        offsets = policy_cfg.history_offsets
+        train_set = encode_demonstrations(ctrl.encoder, train_demos, device, mirror, offsets,
                                           num_workers=workers, amp=amp, progress=tcfg.progress)
         if val_demos is not None and len(val_demos):
-            val_set = encode_demonstrations(ctrl.encoder, val_demos, device, False,
+            val_set = encode_demonstrations(ctrl.encoder, val_demos, device, False, offsets,
                                             num_workers=workers, amp=amp, progress=tcfg.progress)
     if cfg.intervention_weight != 1.0 and isinstance(train_set, LatentSet):
         later = train_demos.iterations > 0  # (N,) the take-overs of iterations ≥ 1
