@@ -77,7 +77,7 @@ def run(workdir: Path, profile: DaggerProfile, workers: Workers, progress: bool)
 def chosen_profile(kw: dict[str, Any], values: dict[str, Any], style: FlagStyle) -> DaggerProfile:
     """The named profile, its camera side and the paper's policy fitting if asked, then the
     flags given."""
-    from orchardnav.imitation.profile import get_profile, paper_policy, with_camera
+    from orchardnav.imitation.profile import get_profile, paper_policy, with_camera, with_memory
 
     base = get_profile(kw["profile"])
     if kw.get("pilot", "default") != "default" and not kw["pilot"].startswith("human"):
@@ -88,7 +88,12 @@ def chosen_profile(kw: dict[str, Any], values: dict[str, Any], style: FlagStyle)
         base = with_camera(base, kw["camera"])
     if kw["paper_policy"]:
         base = paper_policy(base)
-    return build_config(DaggerProfile, None, values, base, style)
+    if kw.get("memory") is not None or kw.get("memory_stride") is not None:
+        base = with_memory(base, kw.get("memory") or base.policy.model.history, kw.get("memory_stride"))
+    profile = build_config(DaggerProfile, None, values, base, style)
+    if profile.policy.model.history > 1 and profile.controller != "vae":
+        raise OrchardNavError(f"--memory is the VAE policy's; controller {profile.controller!r} has none")
+    return profile
 
 
 def _dagger(kw: dict[str, Any], values: dict[str, Any]) -> None:
@@ -149,6 +154,12 @@ PAPER_POLICY = param("paper_policy", bool, typer.Option(
     False, "--paper-policy", help="Fit the policy as the paper: one MLP, early stopping on held-out "
                                   "episodes (the quick profile fits five on every episode; "
                                   "docs/learning.md)."))
+MEMORY = param("memory", int | None, typer.Option(
+    None, "--memory", help="Latents the VAE policy reads: this tick's and N-1 earlier ones "
+                           "(PolicyConfig.history; default: the profile's, 1, no memory; "
+                           "docs/memory.md)."))
+MEMORY_STRIDE = param("memory_stride", int | None, typer.Option(
+    None, "--memory-stride", help="Ticks between the remembered latents (default 15: 0.5 s at 30 Hz)."))
 
 dagger = command_with_flags(
     DaggerProfile,
@@ -163,6 +174,8 @@ dagger = command_with_flags(
         ADDRESS,
         CAMERA,
         PAPER_POLICY,
+        MEMORY,
+        MEMORY_STRIDE,
         PILOT,
         param("progress", bool, typer.Option(True, help="Progress bars (on a terminal).")),
     ],

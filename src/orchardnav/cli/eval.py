@@ -14,7 +14,15 @@ from typing import Any
 
 import typer
 
-from orchardnav.cli.dagger import CAMERA, PAPER_POLICY, PILOT, PROFILE_STYLE, chosen_profile
+from orchardnav.cli.dagger import (
+    CAMERA,
+    MEMORY,
+    MEMORY_STRIDE,
+    PAPER_POLICY,
+    PILOT,
+    PROFILE_STYLE,
+    chosen_profile,
+)
 from orchardnav.cli.flags import (
     ADDRESS,
     BACKEND,
@@ -103,6 +111,8 @@ app.command("seeds")(command_with_flags(
         ADDRESS,
         CAMERA,
         PAPER_POLICY,
+        MEMORY,
+        MEMORY_STRIDE,
         PILOT,
         param("progress", bool, typer.Option(True, help="Progress bars (on a terminal).")),
     ],

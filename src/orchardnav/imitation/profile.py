@@ -229,6 +229,17 @@ def paper_policy(profile: DaggerProfile) -> DaggerProfile:
     return dataclasses.replace(profile, policy=policy)
 
 
+def with_memory(profile: DaggerProfile, history: int, stride: int | None = None) -> DaggerProfile:
+    """``profile`` whose VAE policy reads ``history`` latents, ``stride`` ticks apart (default:
+    `PolicyConfig`'s), stacked (``docs/memory.md``); 1 is the paper's memoryless policy."""
+    model = profile.policy.model
+    try:
+        model = dataclasses.replace(model, history=history, history_stride=stride or model.history_stride)
+        return dataclasses.replace(profile, policy=dataclasses.replace(profile.policy, model=model))
+    except ValueError as exc:
+        raise OrchardNavError(f"memory {history}, stride {stride}: {exc}") from exc
+
+
 def with_camera(profile: DaggerProfile, side: int) -> DaggerProfile:
     """``profile`` with a square ``side`` px camera and VAE input (a multiple of 32), its β
     scaled by the pixel count so that the KL term weighs as much per pixel as before
