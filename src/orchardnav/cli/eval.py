@@ -155,3 +155,49 @@ def ttest(
     from orchardnav.eval.metrics import welch_ttest
 
     typer.echo(json.dumps(welch_ttest(_rates(a), _rates(b))))
+
+
+def named_runs(text: str) -> dict[str, Path]:
+    """``NAME=RUN,NAME=RUN`` → {name: run folder}, in order; one clear error for a bad entry."""
+    runs: dict[str, Path] = {}
+    for item in (t.strip() for t in text.split(",")):
+        name, sep, run = item.partition("=")
+        if not sep or not name or not run or name in runs:
+            raise OrchardNavError(f"--controllers: expected distinct NAME=RUN_FOLDER entries separated by "
+                                  f"commas, got {item!r}")
+        runs[name] = Path(run)
+    return runs
+
+
+@app.command()
+def gaps(
+    controllers: str = typer.Option(..., "--controllers", help="NAME=RUN,NAME=RUN: the controllers, the "
+                                                               "first the reference (e.g. mlp=…,memory=…)."),
+    out: Path = typer.Option(..., "--out", help="Folder for NAME/alone/, NAME/watched/ and gaps.json."),
+    rows: str = typer.Option("6,7", help="Comma-separated rows (mixed: 0-5 train, 6-7 unseen)."),
+    flights: int = typer.Option(4, help="Flights per row, each flown alone and watched by every controller."),
+    missing_rate: float = typer.Option(0.25, help="Probability that a tree is missing, in [0, 1)."),
+    row_length: float = typer.Option(20.0, help="Row length, m."),
+    orchard_seed: int = typer.Option(0, help="Seed of the orchard's layout (which trees are missing)."),
+    image_size: int = typer.Option(96, help="Camera width and height, px."),
+    seed: int = typer.Option(0, help="Seeds the flights (the same for every controller)."),
+    workers: int | None = typer.Option(None, help=WORKERS_HELP),
+    progress: bool = typer.Option(True, help="Progress bars (on a terminal)."),
+) -> None:
+    """Fly controllers on the same flights in rows with missing trees, alone and under the pilot's
+    watch: distance before a failure, failures at a gap (docs/memory.md)."""
+    from orchardnav.eval.gaps import REPORT_FILE, gap_check
+    from orchardnav.eval.rollout import RolloutConfig
+
+    conditions = FlightConditions(missing_rate=missing_rate, row_length=row_length, orchard_seed=orchard_seed)
+    cfg = RolloutConfig(sim=SimConfig(image_width=image_size, image_height=image_size), record=False)
+    report = gap_check(named_runs(controllers), out, conditions, ints(rows, "--rows"), flights, seed, cfg,
+                       workers, progress)
+    for name, arm in report["arms"].items():
+        a, w = arm["alone"], arm["watched"]
+        per = "-" if w["gap_failures_per_100m"] is None else f"{w['gap_failures_per_100m']:.2f}"
+        typer.echo(f"{name:>10}: alone {a['distance_m']['mean']:.1f} m before a failure ({a['completed']}/"
+                   f"{a['flights']} completed, {a['collisions_at_gap']} of {a['collisions']} collisions at a "
+                   f"gap); watched {w['failures']} failures, {w['failures_at_gap']} at a gap "
+                   f"({per} per 100 m)")
+    typer.echo(f"report: {Path(out).resolve() / REPORT_FILE}")
