@@ -60,6 +60,7 @@ def assist(
     row_length: float = typer.Option(20.0, help="Row length, m."),
     missing_rate: float | None = typer.Option(None, help="Probability that a tree is missing, in [0, 1); "
                                                          "default: the preset's."),
+    speed: float = typer.Option(0.6, help="Forward speed, m/s (paper: 0.6, 0.8, 1.0)."),
     image_size: int = typer.Option(96, help="Camera width and height, px."),
     seed: int = typer.Option(0, help="Seeds the flights (the same in both arms)."),
     pilot: str = typer.Option("default", help="The simulated pilot: default, late, inconsistent or "
@@ -78,7 +79,7 @@ def assist(
 
     cfg = RolloutConfig(sim=SimConfig(image_width=image_size, image_height=image_size),
                         pilot=pilot_config(pilot), record=False, assist=str(monitor))
-    conditions = FlightConditions(row_length=row_length, missing_rate=missing_rate)
+    conditions = FlightConditions(row_length=row_length, missing_rate=missing_rate, speed=speed)
     report = assist_check(controller, monitor, out, conditions, ints(rows, "--rows"), flights, seed, cfg,
                           workers, progress)
     for arm, a in report["arms"].items():
