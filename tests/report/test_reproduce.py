@@ -111,8 +111,16 @@ def test_report_json_has_every_section(tiny_report) -> None:
     monitor = saved["beyond"]["monitor"]  # judged, or the reason it could not be
     assert "risk monitor" in times and monitor is not None
     assert monitor["scores"] is not None or monitor["errors"]["0"]
+    memory = saved["beyond"]["memory"]  # the memory policy's loop, and both loops in rows with gaps
+    assert {"memory loop", "gap flights"} <= set(times)
+    assert set(memory["arms"]) == {"vae", "vae-memory"} and memory["flights"] == 2  # rows 1 and 6
+    assert memory["missing_rate"] == profile.gap_missing_rate
+    assert memory["paired_alone_distance_m"]["n"] == 2
+    for arm in memory["arms"].values():
+        assert arm["alone_distance_m"]["n"] == 2 and 0.0 <= arm["gap_tick_share"]["mean"] <= 1.0
     text = (workdir / REPORT_MD).read_text()
     assert "Student" in text and "Welch" in text and "34.10" in text and "## Run time" in text
+    assert "a memory for missing trees" in text
     assert text.count("fly straight (command 0)") >= 2  # a row of the rates, a column of the distances
 
 
@@ -121,10 +129,15 @@ def test_every_loop_starts_from_the_same_demonstrations(tiny_report) -> None:
     here = seed_dir(workdir, 0)
     demos = sorted(p.name for p in (here / DEMOS_DIR / "flights").glob("*.json"))
     assert demos
-    for c in profile.trained:
+    for c in (*profile.trained, "vae-memory"):
         for name in demos:
             mine = json.loads((here / c / "iter_0" / "flights" / name).read_text())
             assert mine == json.loads((here / DEMOS_DIR / "flights" / name).read_text())
+    from orchardnav.models.registry import load_controller
+
+    memory = load_controller(here / "vae-memory" / f"iter_{profile.loop.iterations}" / "policy")
+    assert memory.cfg.policy.history == profile.memory
+    assert memory.cfg.policy.history_stride == profile.memory_stride
     order = json.loads((here / ORDER_FILE).read_text())["order"]
     assert len(order) == profile.loop.iterations + 1
     assert all(sorted(turn) == sorted(profile.trained) for turn in order)

@@ -1,11 +1,17 @@
-"""Beyond the paper, per seed of a reproduction: the risk monitor fitted to the VAE loop's
-policies and judged on its flights (`orchardnav.imitation.monitor`), pooled over the seeds into
-``report.json``'s ``beyond``.
+"""Beyond the paper, per seed of a reproduction, pooled over the seeds into ``report.json``'s
+``beyond``:
 
-`write_monitor` writes ``W/seed_S/monitor/`` (``monitor.json``, ``monitor.png``, the monitor)
-once per seed, after the seed is done, so a seed finished before it existed gets it on a rerun.
-A loop whose flights cannot judge a monitor (too few take-overs, as in the tiny profile) gets a
-``monitor.json`` that says why instead.
+* `write_monitor`: ``W/seed_S/monitor/`` (``monitor.json``, ``monitor.png``, the monitor), the
+  risk monitor fitted to the VAE loop's policies and judged on its flights
+  (`orchardnav.imitation.monitor`). A loop whose flights cannot judge a monitor (too few
+  take-overs, as in the tiny profile) gets a ``monitor.json`` that says why instead.
+* `write_memory`: ``W/seed_S/vae-memory/``, the VAE loop again with a memory policy
+  (``ReproduceProfile.memory``) from the same demonstrations, then ``W/seed_S/gaps/gaps.json``:
+  both loops' last policies flown on the same flights in rows with missing trees
+  (`orchardnav.eval.gaps`).
+
+Both run once per seed, after the seed is done, so a seed finished before they existed gets
+them on a rerun.
 """
 
 from __future__ import annotations
@@ -16,11 +22,25 @@ from typing import Any
 import numpy as np
 
 from orchardnav.errors import OrchardNavError
+from orchardnav.eval import gaps
+from orchardnav.eval.backend import Workers
 from orchardnav.eval.metrics import sample_summary
-from orchardnav.imitation.loop import write_json
+from orchardnav.eval.rollout import RolloutConfig
+from orchardnav.imitation.loop import run_dagger, write_json
 from orchardnav.imitation.monitor import REPORT_FILE, monitor_loop
+from orchardnav.imitation.plan import flight_specs, iteration_dir
+from orchardnav.imitation.profile import with_memory
 from orchardnav.models.monitor import SCORES
-from orchardnav.report.run import read_json, seed_dir, timed
+from orchardnav.report.profile import ReproduceProfile
+from orchardnav.report.run import (
+    DEMOS_DIR,
+    controller_runs,
+    loop_profile,
+    read_json,
+    seed_dir,
+    share_demonstrations,
+    timed,
+)
 
 MONITOR_DIR = "monitor"
 """``W/seed_S/monitor/``: the seed's risk monitor and its report."""
@@ -71,3 +91,74 @@ def pooled_monitor(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
             "horizon_s": float(np.mean([r["horizon_s"] for r in reports])),
             "false_alarm_budget_per_100m": reports[0]["false_alarm_budget_per_100m"],
             "errors": errors}
+
+
+MEMORY_LOOP = "vae-memory"
+"""``W/seed_S/vae-memory/``: the VAE loop with the memory policy."""
+GAPS_DIR = "gaps"
+"""``W/seed_S/gaps/``: both VAE loops' last policies in rows with gaps (``gaps.json``)."""
+GAP_ARMS = ("vae", MEMORY_LOOP)
+"""The gap flights' controllers, the reference first."""
+ALONE_COUNTS = ("completed", "collisions", "collisions_at_gap")
+WATCHED_RATES = ("failures_per_100m", "gap_failures_per_100m", "gap_failure_share", "gap_tick_share")
+"""Per-seed values of the watched gap flights pooled over the seeds."""
+
+
+def memory_loop_profile(profile: ReproduceProfile, seed: int):
+    """The VAE loop of ``seed`` with the memory policy (`imitation.profile.with_memory`)."""
+    return with_memory(loop_profile(profile, "vae", seed), profile.memory, profile.memory_stride)
+
+
+def write_memory(workdir: str | Path, profile: ReproduceProfile, seed: int, workers: Workers = None,
+                 progress: bool = False) -> Path | None:
+    """``W/seed_S/gaps/gaps.json``: the memory policy's loop (from the seed's demonstrations),
+    then it and the VAE loop's last policy on the same flights with gaps, once (wall times under
+    ``memory loop`` and ``gap flights``); None when the profile has no memory (``memory`` 1)."""
+    if profile.memory < 2:
+        return None
+    here = seed_dir(Path(workdir), seed)
+    path = here / GAPS_DIR / gaps.REPORT_FILE
+    if path.is_file():
+        return path
+    loop = memory_loop_profile(profile, seed)
+    with timed(here, "memory loop"):
+        share_demonstrations(here / DEMOS_DIR, here / MEMORY_LOOP, loop,
+                             [s.key for s in flight_specs(loop, 0, None)])
+        run_dagger(here / MEMORY_LOOP, loop, workers, progress)
+    runs = {"vae": controller_runs(Path(workdir), profile, seed)["vae"],
+            MEMORY_LOOP: iteration_dir(here / MEMORY_LOOP, profile.loop.iterations) / "policy"}
+    rows = tuple(dict.fromkeys((*profile.training_rows, *profile.unseen_rows)))
+    conditions = profile.loop.conditions.replace(missing_rate=profile.gap_missing_rate)
+    cfg = RolloutConfig(sim=profile.loop.sim, pilot=profile.loop.pilot, record=False)
+    with timed(here, "gap flights"):
+        gaps.gap_check(runs, here / GAPS_DIR, conditions, rows, profile.gap_flights_per_row, seed, cfg,
+                       workers, progress)
+    return path
+
+
+def pooled_memory(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
+    """The seeds' gap flights: per controller, `sample_summary` over every seed's flights of the
+    alone distance before a failure (m), and over the seeds of the watched failures per 100 m,
+    the failures at a gap per 100 m, their share of the failures and the share of ticks at a
+    gap; the memory policy's paired alone distance less the VAE's, over every flight. None
+    unless every seed has a report."""
+    paths = [seed_dir(workdir, s) / GAPS_DIR / gaps.REPORT_FILE for s in seeds]
+    if not paths or not all(p.is_file() for p in paths):
+        return None
+    docs = [read_json(p) for p in paths]
+
+    arms = {}
+    for name in GAP_ARMS:
+        mine = [d["arms"][name] for d in docs]
+        alone, watched = [a["alone"] for a in mine], [a["watched"] for a in mine]
+        arms[name] = {
+            "alone_distance_m": sample_summary([v for a in alone for v in a["distance_m"]["values"]]),
+            **{f"alone_{k}": sum(a[k] for a in alone) for k in ALONE_COUNTS},
+            **{f"watched_{k}": sum(w[k] for w in watched) for k in ("failures", "failures_at_gap")},
+            **{k: sample_summary([float(w[k]) for w in watched if w[k] is not None]) for k in WATCHED_RATES},
+        }
+    paired = sample_summary([v for d in docs for v in d["paired"][MEMORY_LOOP]["values"]])
+    first = docs[0]
+    return {"arms": arms, "paired_alone_distance_m": paired, "missing_rate": first["missing_rate"],
+            "rows": first["rows"], "flights_per_row": first["flights_per_row"],
+            "flights": sum(d["arms"]["vae"]["alone"]["flights"] for d in docs)}

@@ -254,6 +254,7 @@ def report_markdown(doc: dict[str, Any]) -> str:
         ],
     )
     out += _beyond((doc.get("beyond") or {}).get("monitor"))
+    out += _memory((doc.get("beyond") or {}).get("memory"))
     out += ["", "## Seed spread", "", "Mean ± standard deviation over the seeds of each seed's mean.", ""]
     out += _table(
         ["controller", "final intervention rate", "distance before failure (m)"],
@@ -303,6 +304,34 @@ def _beyond(monitor: dict[str, Any] | None) -> list[str]:
                    "false alarms per 100 m"], rows)
     if monitor["errors"]:
         out += ["", f"Seeds not judged: {monitor['errors']}"]
+    return out
+
+
+MEMORY_NAMES = {"vae": "VAE controller (no memory)", "vae-memory": "VAE controller with a memory"}
+"""The gap flights' controllers as the report names them."""
+
+
+def _memory(memory: dict[str, Any] | None) -> list[str]:
+    """The memory policy's section (``beyond.memory``), or nothing when it was not flown."""
+    if not memory:
+        return []
+    out = ["", "## Beyond the paper: a memory for missing trees", "",
+           f"Both VAE loops' last policies on the same {memory['flights']} flights in rows {memory['rows']} "
+           f"with {100 * memory['missing_rate']:.0f} % of the trees missing, each flown alone and under the "
+           f"pilot's watch. A failure is at a gap when a missing tree is within 3 m of it along the row; "
+           f"by chance its share would be the share of ticks at a gap. Mean (95 % CI).", ""]
+    rows = []
+    for name, a in memory["arms"].items():
+        rows.append([MEMORY_NAMES.get(name, name), _cell(a["alone_distance_m"], _m),
+                     f"{a['alone_collisions_at_gap']} of {a['alone_collisions']}",
+                     _cell(a["failures_per_100m"], _ms), _cell(a["gap_failures_per_100m"], _ms),
+                     _cell(a["gap_failure_share"], _pct), _cell(a["gap_tick_share"], _pct)])
+    out += _table(["controller", "alone: m before a failure", "alone: collisions at a gap",
+                   "watched: failures per 100 m", "at a gap per 100 m", "share at a gap", "ticks at a gap"],
+                  rows)
+    d = memory["paired_alone_distance_m"]
+    out += ["", f"Alone, the memory policy flew {_cell(d, _m)} m further than the memoryless one, flight "
+                f"by flight."]
     return out
 
 

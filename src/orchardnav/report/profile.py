@@ -71,6 +71,17 @@ class ReproduceProfile:
     """Timed frames per controller for the processing time (after 20 of warm-up)."""
     histogram_ticks: int = 2000
     """Most training-set ticks per controller for the command histograms."""
+    memory: int = 4
+    """Latents the memory policy reads (``PolicyConfig.history``): beyond the paper, a VAE loop
+    with that policy runs beside the paper's, and both fly rows with gaps (``docs/memory.md``);
+    1: no memory loop."""
+    memory_stride: int = 15
+    """Ticks between the memory policy's latents (15 at 30 Hz: 0.5 s)."""
+    gap_missing_rate: float = 0.25
+    """Probability that a tree is missing in the gap flights (the mixed preset: 0.04)."""
+    gap_flights_per_row: int = 4
+    """Gap flights per training and unseen row, each flown alone and watched by both VAE loops'
+    last policies."""
     dronet_weights: str = ""
     """DroNet's Keras ``model_weights.h5`` for ``dronet-pretrained``; empty:
     ``$ORCHARDNAV_DRONET_WEIGHTS``."""
@@ -90,7 +101,8 @@ class ReproduceProfile:
             if not getattr(self, name):
                 raise ValueError(f"{name} must name at least one")
         for name in ("distance_flights", "orchard_flights_per_row", "speed_flights_per_row",
-                     "latency_iterations", "histogram_ticks"):
+                     "latency_iterations", "histogram_ticks", "memory", "memory_stride",
+                     "gap_flights_per_row"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be ≥ 1, got {getattr(self, name)}")
         base = self.loop.conditions
@@ -101,6 +113,7 @@ class ReproduceProfile:
             FlightConditions(preset=preset, row_length=self.orchard_row_length)
         for s in self.speeds:
             base.replace(speed=s)
+        base.replace(missing_rate=self.gap_missing_rate)
 
     @property
     def trained(self) -> tuple[str, ...]:
@@ -182,6 +195,7 @@ def tiny_reproduce() -> ReproduceProfile:
         name="tiny", loop=loop, training_rows=(1,), unseen_rows=(6,), distance_flights=1,
         orchards=("walnut",), orchard_rows=(3,), orchard_flights_per_row=1, orchard_row_length=6.0,
         speeds=(0.6, 1.0), speed_flights_per_row=1, latency_iterations=5, histogram_ticks=50,
+        memory=2, memory_stride=4, gap_flights_per_row=1,
     )
 
 

@@ -15,8 +15,9 @@ Per seed ``S`` (``W/seed_S/``):
    pilot's commands against each controller's predictions on its training set).
 5. ``reference.json``: a controller that never steers on the same flights, with the same pilot
    watching (`report.reference`), after ``done.json``, so a seed finished before it existed
-   gets it on a rerun; then, likewise, ``monitor/``: beyond the paper, a risk monitor fitted to
-   the VAE loop's policies and judged on its flights (`report.beyond`).
+   gets it on a rerun; then, likewise, beyond the paper (`report.beyond`): ``monitor/``, a risk
+   monitor fitted to the VAE loop's policies and judged on its flights, and ``vae-memory/`` with
+   ``gaps/``, the VAE loop with a memory policy and both loops' policies in rows with gaps.
 
 ``timings.json`` holds the wall-clock seconds each step took (summed over reruns).
 
@@ -126,7 +127,7 @@ def run_reproduce(
 
     One process writes a workdir at a time (`FolderLock`). A rerun with more seeds adds them.
     """
-    from orchardnav.report.beyond import write_monitor
+    from orchardnav.report.beyond import write_memory, write_monitor
     from orchardnav.report.document import write_report
     from orchardnav.report.reference import write_reference
 
@@ -145,6 +146,7 @@ def run_reproduce(
             run_seed(workdir, profile, seed, workers, progress)
             write_reference(workdir, profile, seed)
             write_monitor(workdir, seed, progress)
+            write_memory(workdir, profile, seed, workers, progress)
         return write_report(workdir, profile, seed_list)
 
 
