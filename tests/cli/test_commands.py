@@ -191,7 +191,7 @@ def test_every_command_has_help() -> None:
                  ["bench", "data"], ["bench", "train"], ["bench", "latency"], ["bench", "rollout"],
                  ["bench", "memory"], ["bench", "estimate"],
                  ["export"], ["fly"], ["sim", "serve"], ["sim", "fly"], ["monitor", "fit"],
-                 ["monitor", "assist"]):
+                 ["monitor", "assist"], ["eval", "gaps"]):
         assert "Usage" in invoke(*args, "--help"), args
 
 
@@ -203,6 +203,38 @@ def test_dagger_paper_policy_flag_fits_one_mlp(tmp_path) -> None:
            "--iterations", "0", "--workers", "1", "--no-progress")
     saved = load_yaml(DaggerProfile, tmp_path / "w" / "profile.yaml")
     assert saved.policy.model.ensemble == 1 and saved.policy.trainer.patience == 5
+
+
+def test_dagger_memory_flag_trains_and_flies_a_memory_policy(tmp_path) -> None:
+    from orchardnav.config import load_yaml
+    from orchardnav.imitation import DaggerProfile
+    from orchardnav.models.registry import load_controller
+
+    invoke("dagger", "--workdir", str(tmp_path / "w"), "--profile", "tiny", "--memory", "3",
+           "--memory-stride", "4", "--workers", "1", "--no-progress")
+    saved = load_yaml(DaggerProfile, tmp_path / "w" / "profile.yaml")
+    assert (saved.policy.model.history, saved.policy.model.history_stride) == (3, 4)
+    summary = json.loads((tmp_path / "w" / "summary.json").read_text())
+    assert summary["iterations"][1]["flights"] == 1  # flown under the pilot's watch
+    assert load_controller(tmp_path / "w" / "iter_1" / "policy").has_memory
+    res = _cli("dagger", "--workdir", str(tmp_path / "d"), "--profile", "tiny", "--memory", "3",
+               "--controller", "dronet")
+    assert res.returncode == 2 and "--memory is the VAE policy's" in res.stderr, res.stderr
+    assert not (tmp_path / "d").exists()
+
+
+def test_eval_gaps_flies_each_controller_on_the_same_gap_flights(tiny_workdir, tmp_path) -> None:
+    run = str(tiny_workdir / "iter_1" / "policy")
+    out = invoke("eval", "gaps", "--controllers", f"a={run},b={run}", "--out", str(tmp_path / "g"),
+                 "--rows", "6", "--flights", "1", "--row-length", "6", "--image-size", "32", "--workers", "1",
+                 "--no-progress")
+    assert "before a failure" in out
+    doc = json.loads((tmp_path / "g" / "gaps.json").read_text())
+    assert doc["missing_rate"] == 0.25 and set(doc["arms"]) == {"a", "b"}
+    assert doc["arms"]["a"] == doc["arms"]["b"]  # the same controller on the same flights
+    assert doc["paired"]["b"]["values"] == [0.0]
+    res = _cli("eval", "gaps", "--controllers", f"a={run},a={run}", "--out", str(tmp_path / "h"))
+    assert res.returncode == 2 and "distinct NAME=RUN_FOLDER" in res.stderr, res.stderr
 
 
 def test_dagger_and_reproduce_take_a_pilot_variant(tmp_path) -> None:
