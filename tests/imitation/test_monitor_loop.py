@@ -7,27 +7,6 @@ import pytest
 from orchardnav.models.monitor import SCORES
 
 
-@pytest.fixture(scope="module")
-def watched_loop(tmp_path_factory):
-    """A tiny VAE loop on two rows whose pilot takes over at an 8° heading error: take-overs to
-    foretell."""
-    import dataclasses
-    import math
-
-    from orchardnav.imitation.loop import run_dagger
-    from orchardnav.imitation.profile import tiny_profile
-    from orchardnav.pilot.intervention import InterventionConfig
-    from orchardnav.pilot.shared_control import PilotConfig
-
-    wary = InterventionConfig(heading_takeover=math.radians(8), heading_safe=math.radians(3),
-                              handback_delay=(0.3, 0.0))
-    profile = dataclasses.replace(tiny_profile(), rows=(1, 2), rollout_flights_per_row=2,
-                                  pilot=PilotConfig(intervention=wary))
-    workdir = tmp_path_factory.mktemp("watched") / "w"
-    run_dagger(workdir, profile, workers=1, progress=False)
-    return workdir
-
-
 @pytest.mark.filterwarnings("ignore:no validation set")
 def test_orchardnav_monitor_fits_chooses_and_judges_on_a_loop(watched_loop, tmp_path):
     from typer.testing import CliRunner

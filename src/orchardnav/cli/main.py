@@ -19,7 +19,19 @@ app = typer.Typer(
 
 
 def _register() -> None:
-    from orchardnav.cli import bench, dagger, data, export, fly, monitor, reproduce, sim, train, world
+    from orchardnav.cli import (
+        bench,
+        dagger,
+        data,
+        export,
+        fly,
+        mission,
+        monitor,
+        reproduce,
+        sim,
+        train,
+        world,
+    )
     from orchardnav.cli import eval as eval_cli
 
     app.add_typer(world.app, name="world")
@@ -33,6 +45,7 @@ def _register() -> None:
     app.command("export")(export.export)
     app.command("fly")(fly.fly)
     app.add_typer(monitor.app, name="monitor")
+    app.add_typer(mission.app, name="mission")
     app.add_typer(eval_cli.app, name="eval")
 
 

@@ -12,7 +12,7 @@ Kinds:
 * ``baseline``: a controller the paper compares it with (``ross2013``, ``dronet``,
   ``dronet-pretrained``), trained by ``orchardnav train baseline NAME``;
 * ``component``: a part of a controller that does not fly alone (``vae``, ``latent_policy``),
-  or that watches one fly (``risk_monitor``).
+  or that watches one fly (``risk_monitor``, ``row_end_detector``).
 
 Checkpoints store the model name (`orchardnav.models.checkpoint`), so `load_model` rebuilds a
 run from its folder and refuses a run of another architecture by name.
@@ -82,6 +82,10 @@ MODELS: tuple[ModelEntry, ...] = (
         "risk_monitor", f"{_M}.monitor:MonitorConfig", f"{_M}.monitor:RiskMonitor", "component",
         "A VAE controller's risk score per tick (reconstruction, latent distance, ensemble "
         "spread), alarming before the pilot takes over.",
+    ),
+    ModelEntry(
+        "row_end_detector", f"{_M}.row_end:RowEndConfig", f"{_M}.row_end:RowEndDetector", "component",
+        "Frozen VAE encoder + MLP head: the probability that the row ends within a few metres.",
     ),
     ModelEntry(
         "vae_controller", f"{_M}.vae_controller:VAEControllerConfig",
