@@ -36,3 +36,59 @@ def row_end(
                f"flag {where} before the row's end, early on {h['early']} and missed on {h['missed']} of "
                f"{h['flights']} flights (threshold {report['threshold']:.2f})")
     typer.echo(f"detector: {Path(out).resolve() / DETECTOR_DIR}; report: {Path(out).resolve() / REPORT_FILE}")
+
+
+@app.command("fly")
+def fly(
+    controller: Path = typer.Option(..., "--controller", help="The learned controller's run folder."),
+    row_end: Path = typer.Option(..., "--row-end", help="A row-end detector (OUT/detector of mission "
+                                                        "row-end)."),
+    out: Path = typer.Option(..., "--out", help="Folder for mission.json and mission.png."),
+    preset: str = typer.Option("walnut", help="The block: mixed, walnut or almond."),
+    lanes: str | None = typer.Option(None, help="Comma-separated lanes in the order flown (default: all)."),
+    row_length: float | None = typer.Option(None, help="Row length, m (default: the preset's)."),
+    speed: float = typer.Option(0.6, help="Forward speed, m/s."),
+    image_size: int = typer.Option(96, help="Camera width and height, px (the controller's training "
+                                            "camera)."),
+    watch: bool = typer.Option(True, help="The simulated pilot watches in the lanes and takes over."),
+    seed: int = typer.Option(0, help="Seeds the start, the gusts and the pilot."),
+    progress: bool = typer.Option(True, help="Progress bars (on a terminal)."),
+) -> None:
+    """Fly a whole block in the simulator: the policy in each lane, the row's end seen by the
+    camera, a planned headland turn into the next lane; rows completed, interventions per row,
+    time (docs/mission.md)."""
+    import json
+
+    from orchardnav.cli.flags import ints
+    from orchardnav.mission.block import PILOT, BlockConfig, fly_block
+    from orchardnav.mission.plan import PlanConfig
+    from orchardnav.models.registry import load_controller
+    from orchardnav.models.row_end import load_row_end
+    from orchardnav.paths import make_folder
+    from orchardnav.pilot.shared_control import PilotConfig
+    from orchardnav.sim.config import SimConfig
+    from orchardnav.world.conditions import FlightConditions
+    from orchardnav.world.generate import make_orchard
+    from orchardnav.world.topdown import Track, save_map
+
+    conditions = FlightConditions(preset=preset, row_length=row_length, speed=speed)
+    plan = PlanConfig(lanes=None if lanes is None else tuple(ints(lanes, "--lanes")))
+    camera = SimConfig(image_width=image_size, image_height=image_size)
+    cfg = BlockConfig(conditions=conditions, plan=plan, sim=camera, pilot=PilotConfig() if watch else None)
+    agent, detector = load_controller(controller), load_row_end(row_end)
+    make_folder(out, "folder", "--out")
+    result, _ = fly_block(agent, detector, cfg, seed=seed, progress=progress)
+    summary = {"controller": str(controller.resolve()), "row_end": str(row_end.resolve()), "preset": preset,
+               "speed": speed, "seed": seed, **result.summary()}
+    tmp = out / ".mission.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=1))
+    tmp.replace(out / "mission.json")
+    end = "x" if result.outcome == "collision" else ""
+    save_map(make_orchard(conditions.orchard_options()), out / "mission.png",
+             [Track(result.xy_world, result.flown_by == PILOT, end_marker=end)])
+    per = summary["interventions_per_row"]
+    typer.echo(f"{result.outcome}: {summary['rows_completed']} of {summary['rows_planned']} rows, "
+               f"{'-' if per is None else f'{per:.2f}'} interventions a row, {summary['time_s'] / 60:.1f} "
+               f"min; row ends by camera {summary['ended_by_camera']}, by geofence "
+               f"{summary['ended_by_geofence']}")
+    typer.echo(f"results: {out.resolve() / 'mission.json'} (mission.png)")

@@ -122,21 +122,21 @@ class SimulatedPilot:
         a = self.ctrl_dt / cfg.tau_s
         kick = cfg.std * math.sqrt(2.0 * a) * float(self._noise_rng.standard_normal())
         self._noise += -a * self._noise + kick
-        x, z = float(sim.data.qpos[0]), float(sim.data.qpos[2])
-        circles = sim.field.near(x, z, ahead=cfg.lookahead + 2.0)
-        width = free_width_ahead(circles, x, sim.lane_y, sim.spec.row_spacing / 2, cfg.lookahead)
+        view = sim.lane_view(ahead=cfg.lookahead + 2.0)  # the lane as if flown towards +x
+        width = free_width_ahead(view.circles, float(view.pos[0]), sim.lane_y, sim.spec.row_spacing / 2,
+                                 cfg.lookahead)
         fade = (width - cfg.closed_width) / (cfg.open_width - cfg.closed_width)
         return self._noise * min(1.0, max(0.0, fade))
 
     def command(self, sim: OrchardSim) -> float:
-        """The pilot's command this tick, in [-1, 1] (expert plus stick noise)."""
-        s = sim.drone_state()
-        circles = sim.field.near(float(s.pos[0]), float(s.pos[2]))
+        """The pilot's command this tick, in [-1, 1] (expert plus stick noise), in whichever
+        direction the lane is flown (`OrchardSim.lane_view`)."""
+        v = sim.lane_view()  # the lane as if flown towards +x: the expert's frame
         a = self.expert.act(
-            s.pos,
-            s.vel_world,
-            float(s.rpy[2]),
-            circles,
+            v.pos,
+            v.vel_world,
+            v.yaw,
+            v.circles,
             sim.lane_y,
             sim.spec.row_spacing / 2,
             C.COLLISION_RADIUS,

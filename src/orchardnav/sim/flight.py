@@ -23,7 +23,7 @@ from orchardnav.sim.control import (
     quat_to_euler,
 )
 from orchardnav.sim.disturbances import DisturbanceConfig, Disturbances
-from orchardnav.sim.geometry import ObstacleField, RowState, row_state
+from orchardnav.sim.geometry import LaneView, ObstacleField, RowState, lane_view, row_state
 from orchardnav.sim.scene import build_model
 from orchardnav.world.conditions import FlightConditions
 from orchardnav.world.spec import OrchardSpec
@@ -74,6 +74,8 @@ class OrchardSim:
         self._dist = Disturbances(DisturbanceConfig.off(), np.random.default_rng(0))
         self.lane = 0
         self.lane_y = spec.lane_center_y(0)
+        self.direction = 1
+        """The way the current lane is flown: +1 towards +x (every single-row flight), −1 back."""
         self.speed = FlightConditions.speed
         """Forward-speed setpoint of the current flight, body frame, m/s."""
         self.height = FlightConditions.height
@@ -103,16 +105,18 @@ class OrchardSim:
         height: float = FlightConditions.height,
         lateral_jitter: float = 0.3,
         yaw_jitter: float = math.radians(5.0),
+        direction: int = 1,
     ) -> None:
         """Put the drone at the start of flight row ``lane`` with a small random offset, moving
-        forward at ``speed`` (m/s) at ``height`` (m): the setpoints the cascaded control holds."""
-        self.lane = lane
+        forward at ``speed`` (m/s) at ``height`` (m): the setpoints the cascaded control holds.
+        ``direction`` −1 starts at the row's far end, flying towards −x."""
+        self.enter_lane(lane, direction)
         self.speed, self.height = float(speed), float(height)
-        self.lane_y = self.spec.lane_center_y(lane)
         mujoco.mj_resetData(self.model, self.data)
         y = self.lane_y + rng.uniform(-lateral_jitter, lateral_jitter)
-        yaw = rng.uniform(-yaw_jitter, yaw_jitter)
-        self.data.qpos[:3] = (C.START_X, y, self.height)
+        yaw = rng.uniform(-yaw_jitter, yaw_jitter) + (0.0 if direction == 1 else math.pi)
+        x = C.START_X if direction == 1 else self.spec.row_length - C.START_X
+        self.data.qpos[:3] = (x, y, self.height)
         self.data.qpos[3:7] = euler_to_quat(0.0, 0.0, yaw)
         self.data.qvel[:3] = (self.speed * math.cos(yaw), self.speed * math.sin(yaw), 0.0)
         hover = C.MASS * C.GRAVITY / 4.0
@@ -124,6 +128,14 @@ class OrchardSim:
         self.time = 0.0
         self.collided = False
         self.last_command = 0.0
+
+    def enter_lane(self, lane: int, direction: int = 1) -> None:
+        """Fly lane ``lane`` from now on, towards +x (``direction`` 1) or −x (−1): what the row's
+        geometry and the pilot read (`lane_view`); the drone itself is not moved."""
+        if direction not in (1, -1):
+            raise ValueError(f"direction must be 1 or -1, got {direction}")
+        self.lane_y = self.spec.lane_center_y(lane)
+        self.lane, self.direction = lane, direction
 
     def drone_state(self) -> DroneState:
         """The true state now."""
@@ -189,9 +201,15 @@ class OrchardSim:
         return self._dist.noisy_state(self.drone_state().policy_state())
 
     def row_state(self) -> RowState:
-        """Privileged geometry now (for the pilot and for metrics)."""
+        """Privileged geometry now (for the pilot and for metrics), in the lane's direction."""
         s = self.drone_state()
-        return row_state(self.field, self.lane_y, s.pos, float(s.rpy[2]), self.collided)
+        return row_state(self.field, self.lane_y, s.pos, float(s.rpy[2]), self.collided, self.direction)
+
+    def lane_view(self, behind: float = 2.0, ahead: float = 12.0) -> LaneView:
+        """The drone and the obstacles near it as if the lane were flown towards +x (`LaneView`)."""
+        s = self.drone_state()
+        return lane_view(self.field, self.lane_y, s.pos, s.vel_world, float(s.rpy[2]), self.direction,
+                         behind, ahead)
 
     def camera(self, width: int | None = None, height: int | None = None) -> FrontCamera:
         """The front camera at a resolution (made once per resolution)."""

@@ -183,9 +183,54 @@ def clearance(circles: np.ndarray, pos: np.ndarray, radius: float = C.COLLISION_
     return float(d.min())
 
 
-def row_state(field: ObstacleField, lane_y: float, pos: np.ndarray, yaw: float, collided: bool) -> RowState:
-    """The privileged geometry of a drone at ``pos`` (3,) world ENU with heading ``yaw`` (rad)."""
-    circles = field.near(float(pos[0]), float(pos[2]))
+@dataclass(frozen=True)
+class LaneView:
+    """The drone and the obstacles near it in the frame of its lane's flight direction.
+
+    For a lane flown towards +x this is the world itself. For one flown towards −x it is the
+    world turned by π about (``row_length / 2``, ``lane_y``), so every lane is flown towards +x
+    along the same centre line: a proper rotation, so left stays left and a yaw rate keeps its
+    sign (what the pilot and the row's geometry read, whichever way the drone flies the lane).
+
+    Attributes:
+        pos: (3,) m.  vel_world: (3,) m/s.  yaw: rad.  circles: (M, 4) as `ObstacleField.near`.
+    """
+
+    pos: np.ndarray
+    vel_world: np.ndarray
+    yaw: float
+    circles: np.ndarray
+
+
+def lane_view(field: ObstacleField, lane_y: float, pos: np.ndarray, vel_world: np.ndarray, yaw: float,
+              direction: int = 1, behind: float = 2.0, ahead: float = 12.0) -> LaneView:
+    """The `LaneView` of a drone at ``pos`` (3,) world ENU, ``vel_world`` (3,), heading ``yaw``
+    (rad) flying lane ``lane_y`` towards +x (``direction`` 1) or −x (−1); obstacles from
+    ``behind`` to ``ahead`` m along the flight direction."""
+    x, z = float(pos[0]), float(pos[2])
+    if direction == 1:
+        return LaneView(np.asarray(pos), np.asarray(vel_world), float(yaw), field.near(x, z, behind, ahead))
+    if direction != -1:
+        raise ValueError(f"direction must be 1 or -1, got {direction}")
+    length = field.spec.row_length
+    c = field.near(x, z, behind=ahead, ahead=behind).copy()
+    c[:, 0] = length - c[:, 0]
+    c[:, 1] = 2.0 * lane_y - c[:, 1]
+    c[:, 3] = 2.0 * lane_y - c[:, 3]
+    p = np.array(pos, dtype=np.float64)
+    p[:2] = (length - p[0], 2.0 * lane_y - p[1])
+    v = np.array(vel_world, dtype=np.float64)
+    v[:2] = -v[:2]
+    return LaneView(p, v, wrap_angle(float(yaw) + math.pi), c[np.argsort(c[:, 0])])
+
+
+def row_state(field: ObstacleField, lane_y: float, pos: np.ndarray, yaw: float, collided: bool,
+              direction: int = 1) -> RowState:
+    """The privileged geometry of a drone at ``pos`` (3,) world ENU with heading ``yaw`` (rad),
+    flying lane ``lane_y`` towards +x (``direction`` 1) or −x (−1; in its `LaneView`, so
+    ``progress`` counts from the row's far end)."""
+    view = lane_view(field, lane_y, pos, np.zeros(3), yaw, direction)
+    pos, yaw, circles = view.pos, view.yaw, view.circles
     right, left = corridor_bounds(circles, float(pos[0]), lane_y, field.spec.row_spacing / 2)
     return RowState(
         progress=float(pos[0]),

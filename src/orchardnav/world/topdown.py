@@ -105,7 +105,12 @@ def draw_map(
         ax.set_ylim(min(ys) - spec.row_spacing, max(ys) + spec.row_spacing)
     else:
         ax.set_ylim(-spec.row_spacing * 0.7, (spec.n_tree_rows - 0.3) * spec.row_spacing)
-    ax.set_xlim(-4.0, spec.row_length + 4.0)
+    lo, hi = -4.0, spec.row_length + 4.0
+    for track in tracks:  # a headland turn lies past the row's end
+        xs = np.asarray(track.xy_world)[:, 0] if len(track.xy_world) else np.zeros(0)
+        if xs.size:
+            lo, hi = min(lo, float(xs.min()) - 1.0), max(hi, float(xs.max()) + 1.0)
+    ax.set_xlim(lo, hi)
     ax.set_aspect("equal")
     ax.set_xlabel("x along the row (m)")
     ax.set_ylabel("y (m)")

@@ -1,0 +1,236 @@
+"""A whole block flown in the simulator: the learned policy in each lane, the row's end seen by
+the camera, a planned headland turn into the next lane (``orchardnav mission fly``).
+
+In a lane the policy steers, seeing every frame, and the simulated pilot watches and takes over
+as in the imitation loop (`pilot.shared_control`). The row-end detector
+(`models.row_end.RowEndDetector`) watches every frame; when its flag rises the planner takes
+control: it follows the plan's turn (`mission.plan`) by pure pursuit (`mission.follow`), nobody
+watching, into the next lane, where the policy takes over again. Should the camera miss the end,
+a GPS geofence ``geofence_m`` past the lane's last trunk hands over instead (counted apart: the
+drone must not fly into the headland on the policy). A collision ends the mission.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from orchardnav.controller import Controller
+from orchardnav.errors import OrchardNavError
+from orchardnav.keys import OBS_IMAGE, OBS_STATE
+from orchardnav.mission.follow import FollowConfig, PathFollower
+from orchardnav.mission.plan import BlockPlan, PlanConfig, RowLeg, plan_block
+from orchardnav.pilot.shared_control import PilotConfig, SimulatedPilot
+from orchardnav.progress import progress_bar
+from orchardnav.sim.config import SimConfig
+from orchardnav.sim.flight import OrchardSim
+from orchardnav.world.conditions import FlightConditions
+from orchardnav.world.generate import make_orchard
+
+AGENT, PILOT, PLANNER = 0, 1, 2
+"""Who flew each tick (`BlockResult.flown_by`)."""
+
+
+@dataclass(frozen=True)
+class BlockConfig:
+    """The block, the plan and who flies."""
+
+    conditions: FlightConditions = field(default_factory=lambda: FlightConditions(preset="walnut"))
+    """The orchard and the flight (speed, height); ``row`` is the plan's."""
+    plan: PlanConfig = field(default_factory=PlanConfig)
+    """Lanes, directions, headland."""
+    follow: FollowConfig = field(default_factory=FollowConfig)
+    """The planner's path following."""
+    sim: SimConfig = field(default_factory=SimConfig)
+    """The simulated drone and camera."""
+    pilot: PilotConfig | None = field(default_factory=PilotConfig)
+    """The simulated pilot watching in the lanes; None: nobody watches."""
+    geofence_m: float = 3.0
+    """The planner takes over this far past the lane's last trunk if the camera has not, m."""
+    row_time_factor: float = 3.0
+    """A lane times out after this many times its length at the flight's speed."""
+
+    def __post_init__(self) -> None:
+        if not (self.geofence_m > 0 and self.row_time_factor > 1):
+            raise ValueError(f"need geofence_m > 0 and row_time_factor > 1, got {self}")
+
+
+@dataclass
+class RowRecord:
+    """One lane of the mission."""
+
+    lane: int
+    direction: int
+    outcome: str = "timeout"
+    """``complete`` (control passed to the planner at the row's end), ``collision`` or ``timeout``."""
+    ended_by: str | None = None
+    """``camera`` (the row-end flag) or ``geofence``; None when the lane did not end."""
+    end_before_m: float | None = None
+    """How far before the lane's last trunk control passed to the planner, m (< 0: past it)."""
+    interventions: int = 0
+    pilot_ticks: int = 0
+    ticks: int = 0
+    time_s: float = 0.0
+
+
+@dataclass
+class TurnRecord:
+    """One headland turn."""
+
+    from_lane: int
+    to_lane: int
+    outcome: str = "timeout"
+    """``complete``, ``collision`` or ``timeout``."""
+    time_s: float = 0.0
+
+
+@dataclass
+class BlockResult:
+    """A flown mission."""
+
+    rows: list[RowRecord]
+    turns: list[TurnRecord]
+    xy_world: np.ndarray
+    """(N, 2) positions, world ENU, m."""
+    flown_by: np.ndarray
+    """(N,) int8 `AGENT`, `PILOT` or `PLANNER` each tick."""
+    time_s: float
+    outcome: str
+    """``complete`` (every lane and turn), ``collision`` or ``timeout``."""
+    rows_planned: int
+    """Lanes in the plan."""
+
+    def summary(self) -> dict[str, Any]:
+        """Rows completed, interventions per row, time and how each row ended (plain numbers)."""
+        done = [r for r in self.rows if r.outcome == "complete"]
+        flown = [r for r in self.rows if r.ticks]
+        return {
+            "outcome": self.outcome,
+            "rows_planned": self.rows_planned,
+            "rows_completed": len(done),
+            "rows_flown": len(flown),
+            "turns_completed": sum(t.outcome == "complete" for t in self.turns),
+            "interventions": sum(r.interventions for r in self.rows),
+            "interventions_per_row": (sum(r.interventions for r in flown) / len(flown)) if flown else None,
+            "pilot_share": (sum(r.pilot_ticks for r in flown) / max(1, sum(r.ticks for r in flown))),
+            "ended_by_camera": sum(r.ended_by == "camera" for r in self.rows),
+            "ended_by_geofence": sum(r.ended_by == "geofence" for r in self.rows),
+            "end_before_m": [r.end_before_m for r in self.rows if r.end_before_m is not None],
+            "time_s": self.time_s,
+            "rows": [vars(r) for r in self.rows],
+            "turns": [vars(t) for t in self.turns],
+        }
+
+
+def _lane_frame_end(sim: OrchardSim, leg: RowLeg) -> float:
+    """The lane's last trunk as `RowState.progress` counts in its direction, m."""
+    return leg.end_x if leg.direction == 1 else sim.spec.row_length - leg.end_x
+
+
+def _fly_row(sim: OrchardSim, leg: RowLeg, agent: Controller, detector: Any, pilot: SimulatedPilot | None,
+             cfg: BlockConfig, track: list, who: list) -> RowRecord:
+    rec = RowRecord(leg.lane, leg.direction)
+    sim.enter_lane(leg.lane, leg.direction)
+    agent.reset()
+    detector.reset()
+    if pilot is not None:
+        pilot.reset()
+    end = _lane_frame_end(sim, leg)
+    t0, limit = sim.time, cfg.row_time_factor * (sim.spec.row_length + 10.0) / sim.speed
+    flying = False
+    while sim.time - t0 < limit:
+        obs = {OBS_IMAGE: sim.render(), OBS_STATE: sim.policy_state()}
+        row = sim.row_state()
+        seen = detector.update(obs)
+        if seen or row.progress >= end + cfg.geofence_m:
+            rec.outcome, rec.ended_by = "complete", "camera" if seen else "geofence"
+            rec.end_before_m = end - row.progress
+            break
+        command = float(np.clip(agent.select_action(obs), -1.0, 1.0))  # every tick, as in `fly`
+        if pilot is not None:
+            pilot_cmd = pilot.command(sim)
+            was, flying = flying, pilot.watch.update(row, sim.speed)
+            rec.interventions += flying and not was
+            command = pilot_cmd if flying else command
+        if not math.isfinite(command):
+            raise OrchardNavError(f"the controller returned a non-finite command {command}")
+        track.append(sim.data.qpos[:2].copy())
+        who.append(PILOT if flying else AGENT)
+        rec.ticks += 1
+        rec.pilot_ticks += flying
+        sim.step(command)
+        if sim.collided:
+            rec.outcome = "collision"
+            break
+    rec.time_s = sim.time - t0
+    return rec
+
+
+def _fly_turn(sim: OrchardSim, path: np.ndarray, rec: TurnRecord, cfg: BlockConfig, track: list,
+              who: list) -> TurnRecord:
+    here = sim.data.qpos[:2].copy()
+    follower = PathFollower(np.vstack([here, path]), cfg.follow)
+    length = float(np.sum(np.linalg.norm(np.diff(follower.path, axis=0), axis=1)))
+    t0, limit = sim.time, 3.0 * length / sim.speed + 10.0
+    while sim.time - t0 < limit:
+        s = sim.drone_state()
+        if follower.done(s.pos):
+            rec.outcome = "complete"
+            break
+        track.append(s.pos[:2].copy())
+        who.append(PLANNER)
+        sim.fly(follower.yaw_rate(s.pos, float(s.rpy[2]), sim.speed), sim.speed, 0.0, sim.height)
+        if sim.collided:
+            rec.outcome = "collision"
+            break
+    rec.time_s = sim.time - t0
+    return rec
+
+
+def fly_block(agent: Controller, detector: Any, cfg: BlockConfig | None = None, seed: int = 0,
+              progress: bool = False) -> tuple[BlockResult, BlockPlan]:
+    """Fly the whole block of ``cfg.conditions``' orchard by its plan.
+
+    Args:
+        agent: the learned controller (any `Controller`), flying the lanes.
+        detector: the row-end detector (`models.row_end.RowEndDetector`: ``reset``, ``update``).
+        cfg: the block, plan, pilot and camera.
+        seed: seeds the start, the gusts and the pilot.
+        progress: a progress bar over the lanes.
+
+    Returns:
+        The flown mission and its plan.
+    """
+    cfg = cfg or BlockConfig()
+    spec = make_orchard(cfg.conditions.orchard_options())
+    plan = plan_block(spec, cfg.plan)
+    sim = OrchardSim(spec, cfg.sim)
+    try:
+        rng = np.random.default_rng(seed)
+        first = plan.rows[0]
+        sim.reset(first.lane, rng, cfg.conditions.speed, cfg.conditions.height, direction=first.direction)
+        pilot = None if cfg.pilot is None else SimulatedPilot(cfg.pilot, seed=seed, ctrl_dt=cfg.sim.ctrl_dt)
+        rows: list[RowRecord] = []
+        turns: list[TurnRecord] = []
+        track: list[np.ndarray] = []
+        who: list[int] = []
+        outcome = "complete"
+        for i in progress_bar(range(len(plan.rows)), desc="lanes", disable=not progress):
+            rows.append(_fly_row(sim, plan.rows[i], agent, detector, pilot, cfg, track, who))
+            if rows[-1].outcome != "complete":
+                outcome = rows[-1].outcome
+                break
+            if i + 1 < len(plan.rows):
+                turn = TurnRecord(plan.rows[i].lane, plan.rows[i + 1].lane)
+                turns.append(_fly_turn(sim, plan.turns[i], turn, cfg, track, who))
+                if turns[-1].outcome != "complete":
+                    outcome = turns[-1].outcome
+                    break
+        result = BlockResult(rows, turns, np.array(track).reshape(-1, 2), np.array(who, dtype=np.int8),
+                             sim.time, outcome, len(plan.rows))
+    finally:
+        sim.close()
+    return result, plan
