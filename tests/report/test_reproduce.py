@@ -118,9 +118,14 @@ def test_report_json_has_every_section(tiny_report) -> None:
     assert memory["paired_alone_distance_m"]["n"] == 2
     for arm in memory["arms"].values():
         assert arm["alone_distance_m"]["n"] == 2 and 0.0 <= arm["gap_tick_share"]["mean"] <= 1.0
+    mission = saved["beyond"]["mission"]  # a row-end detector, and a block of two lanes flown with it
+    assert {"row-end detector", "block mission"} <= set(times)
+    assert mission["rows_planned"] == [2] and 0 <= mission["rows_completed"][0] <= 2
+    assert mission["preset"] == "walnut" and mission["time_min"]["mean"] > 0
+    assert (workdir / "seed_0" / "mission" / "mission.png").is_file()
     text = (workdir / REPORT_MD).read_text()
     assert "Student" in text and "Welch" in text and "34.10" in text and "## Run time" in text
-    assert "a memory for missing trees" in text
+    assert "a memory for missing trees" in text and "a whole block" in text
     assert text.count("fly straight (command 0)") >= 2  # a row of the rates, a column of the distances
 
 

@@ -10,7 +10,11 @@
   both loops' last policies flown on the same flights in rows with missing trees
   (`orchardnav.eval.gaps`).
 
-Both run once per seed, after the seed is done, so a seed finished before they existed gets
+* `write_mission`: ``W/seed_S/mission/``, a row-end detector fitted on the VAE loop
+  (`orchardnav.imitation.row_end`) and a whole block flown by the loop's last policy with it
+  (`orchardnav.mission.block`): ``row_end.json``, ``mission.json``, ``mission.png``.
+
+Each runs once per seed, after the seed is done, so a seed finished before they existed gets
 them on a rerun.
 """
 
@@ -30,6 +34,7 @@ from orchardnav.imitation.loop import run_dagger, write_json
 from orchardnav.imitation.monitor import REPORT_FILE, monitor_loop
 from orchardnav.imitation.plan import flight_specs, iteration_dir
 from orchardnav.imitation.profile import with_memory
+from orchardnav.imitation.row_end import DETECTOR_DIR, fit_row_end
 from orchardnav.models.monitor import SCORES
 from orchardnav.report.profile import ReproduceProfile
 from orchardnav.report.run import (
@@ -162,3 +167,69 @@ def pooled_memory(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
     return {"arms": arms, "paired_alone_distance_m": paired, "missing_rate": first["missing_rate"],
             "rows": first["rows"], "flights_per_row": first["flights_per_row"],
             "flights": sum(d["arms"]["vae"]["alone"]["flights"] for d in docs)}
+
+
+MISSION_DIR = "mission"
+"""``W/seed_S/mission/``: the row-end detector and the whole-block mission."""
+MISSION_FILE = "mission.json"
+
+
+def write_mission(workdir: str | Path, profile: ReproduceProfile, seed: int, progress: bool = False) -> Path:
+    """``W/seed_S/mission/mission.json``: a row-end detector fitted on the seed's VAE loop, then
+    the block of ``profile.mission_preset`` flown by the loop's last policy with the pilot
+    watching, once (wall times under ``row-end detector`` and ``block mission``)."""
+    from orchardnav.mission.block import PILOT, BlockConfig, fly_block
+    from orchardnav.mission.plan import PlanConfig
+    from orchardnav.models.registry import load_controller
+    from orchardnav.models.row_end import load_row_end
+    from orchardnav.world.generate import make_orchard
+    from orchardnav.world.topdown import Track, save_map
+
+    here = seed_dir(Path(workdir), seed)
+    out = here / MISSION_DIR
+    path = out / MISSION_FILE
+    if path.is_file():
+        return path
+    if not (out / DETECTOR_DIR / "model.safetensors").is_file():
+        with timed(here, "row-end detector"):
+            fit_row_end(here / "vae", out, seed=seed, progress=progress)
+    conditions = profile.loop.conditions.replace(preset=profile.mission_preset, missing_rate=None,
+                                                 protrude_rate=None, row_length=profile.mission_row_length)
+    cfg = BlockConfig(conditions=conditions, plan=PlanConfig(lanes=profile.mission_lanes),
+                      sim=profile.loop.sim, pilot=profile.loop.pilot)
+    run = controller_runs(Path(workdir), profile, seed)["vae"]
+    with timed(here, "block mission"):
+        result, _ = fly_block(load_controller(run), load_row_end(out / DETECTOR_DIR), cfg, seed=seed,
+                              progress=progress)
+    end = "x" if result.outcome == "collision" else ""
+    save_map(make_orchard(conditions.orchard_options()), out / "mission.png",
+             [Track(result.xy_world, result.flown_by == PILOT, end_marker=end)])
+    write_json(path, {"preset": profile.mission_preset, "speed": conditions.speed, **result.summary()})
+    return path
+
+
+def pooled_mission(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
+    """The seeds' row-end detectors (held-out AUC, where the flag rises, m before the row's end)
+    and block missions (rows completed of planned, interventions per row, minutes, how each row
+    ended), per seed and as `sample_summary` over the seeds. None unless every seed has flown one."""
+    paths = [seed_dir(workdir, s) / MISSION_DIR / MISSION_FILE for s in seeds]
+    if not paths or not all(p.is_file() for p in paths):
+        return None
+    missions = [read_json(p) for p in paths]
+    detectors = [read_json(p.parent / "row_end.json") for p in paths]
+    per_row = [m["interventions_per_row"] for m in missions if m["interventions_per_row"] is not None]
+    return {
+        "preset": missions[0]["preset"], "speed": missions[0]["speed"],
+        "rows_planned": [m["rows_planned"] for m in missions],
+        "rows_completed": [m["rows_completed"] for m in missions],
+        "outcomes": [m["outcome"] for m in missions],
+        "interventions_per_row": sample_summary(per_row),
+        "time_min": sample_summary([m["time_s"] / 60 for m in missions]),
+        "ended_by_camera": sum(m["ended_by_camera"] for m in missions),
+        "ended_by_geofence": sum(m["ended_by_geofence"] for m in missions),
+        "end_before_m": sample_summary([v for m in missions for v in m["end_before_m"]]),
+        "row_end_auc": sample_summary([float(d["held_out"]["auc"]) for d in detectors
+                                       if d["held_out"]["auc"] is not None]),
+        "row_end_flag_m": sample_summary([v for d in detectors
+                                          for v in d["held_out"]["flag_at_m_before_end"]["values"]]),
+    }

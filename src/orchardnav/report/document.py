@@ -27,7 +27,8 @@ across seeds of each headline number is reported beside them (`seed_spread`).
   per score the held-out AUC, share of take-overs foretold, median lead time and false alarms
   per 100 m over the seeds, and each seed's alarm); None unless every seed has judged one;
   ``memory``: the memory policy against the paper's in rows with gaps
-  (`report.beyond.pooled_memory`); None unless every seed has flown them;
+  (`report.beyond.pooled_memory`); None unless every seed has flown them; ``mission``: the
+  row-end detector and the whole-block mission (`report.beyond.pooled_mission`);
 * ``seed_spread``: controller → ``final_intervention_rate`` and ``distance_before_failure_m``
   (per seed values, mean, std);
 * ``wall_time_min``: seed → step group (``demonstrations``, ``loop <controller>``,
@@ -58,7 +59,7 @@ from orchardnav.eval.plots import failure_examples, failure_figure, trajectory_f
 from orchardnav.eval.rollout import FlightResult, load_result
 from orchardnav.imitation.loop import write_json
 from orchardnav.imitation.plan import flight_specs, iteration_dir
-from orchardnav.report.beyond import pooled_memory, pooled_monitor
+from orchardnav.report.beyond import pooled_memory, pooled_mission, pooled_monitor
 from orchardnav.report.figures import distance_bars, prediction_histograms, rate_boxplot, speed_plot
 from orchardnav.report.plan import PLACES, section_specs, sections
 from orchardnav.report.profile import ReproduceProfile
@@ -225,7 +226,8 @@ def build_report(workdir: str | Path, profile: ReproduceProfile, seeds: list[int
         "command_histograms": {c: _pooled_histogram(hists[c]) for c in trained},
         "failures": {c: failure_summary(evaluated[c]) for c in flying},
         "reference": pooled_reference(workdir, seeds),
-        "beyond": {"monitor": pooled_monitor(workdir, seeds), "memory": pooled_memory(workdir, seeds)},
+        "beyond": {"monitor": pooled_monitor(workdir, seeds), "memory": pooled_memory(workdir, seeds),
+                   "mission": pooled_mission(workdir, seeds)},
         "seed_spread": _seed_spread(per_seed_rate, per_seed_dist, iterations[-1]),
         "wall_time_min": wall_times(workdir, seeds),
         "power": _power(profile),

@@ -255,6 +255,7 @@ def report_markdown(doc: dict[str, Any]) -> str:
     )
     out += _beyond((doc.get("beyond") or {}).get("monitor"))
     out += _memory((doc.get("beyond") or {}).get("memory"))
+    out += _mission((doc.get("beyond") or {}).get("mission"))
     out += ["", "## Seed spread", "", "Mean ± standard deviation over the seeds of each seed's mean.", ""]
     out += _table(
         ["controller", "final intervention rate", "distance before failure (m)"],
@@ -333,6 +334,25 @@ def _memory(memory: dict[str, Any] | None) -> list[str]:
     out += ["", f"Alone, the memory policy flew {_cell(d, _m)} m further than the memoryless one, flight "
                 f"by flight."]
     return out
+
+
+def _mission(mission: dict[str, Any] | None) -> list[str]:
+    """The whole-block mission's section (``beyond.mission``), or nothing when it was not flown."""
+    if not mission:
+        return []
+    rows = [f"{c} of {p} ({o})" for c, p, o in
+            zip(mission["rows_completed"], mission["rows_planned"], mission["outcomes"], strict=True)]
+    return ["", "## Beyond the paper: a whole block, row end to row end", "",
+            f"A row-end detector (the VAE loop's encoder and a small head, fitted on half of the loop's "
+            f"flights) reaches a held-out AUC of {_cell(mission['row_end_auc'], _p)}; its flag rises "
+            f"{_cell(mission['row_end_flag_m'], _m)} m before the row's last tree on the held-out flights. "
+            f"With it, the VAE loop's last policy flew the {mission['preset']} block at "
+            f"{mission['speed']:g} m/s, the pilot watching in the lanes and a planned half-circle turn "
+            f"between them. Rows completed per seed: {', '.join(rows)}; interventions per row "
+            f"{_cell(mission['interventions_per_row'], _ms)}; {_cell(mission['time_min'], _m)} min a "
+            f"mission. The camera ended {mission['ended_by_camera']} rows, the GPS geofence "
+            f"{mission['ended_by_geofence']}; control passed {_cell(mission['end_before_m'], _m)} m before "
+            f"each row's last tree."]
 
 
 def _spread(e: dict[str, Any] | None, fmt) -> str:

@@ -82,6 +82,13 @@ class ReproduceProfile:
     gap_flights_per_row: int = 4
     """Gap flights per training and unseen row, each flown alone and watched by both VAE loops'
     last policies."""
+    mission_preset: str = "walnut"
+    """The block a whole mission flies (``docs/mission.md``): this preset's orchard at the loop's
+    speed, by the VAE loop's last policy with a row-end detector fitted on its loop."""
+    mission_lanes: tuple[int, ...] | None = None
+    """The lanes it flies, in order; None: every lane of the block."""
+    mission_row_length: float | None = None
+    """Row length of the block, m; None: the preset's (walnut 152.4 m)."""
     dronet_weights: str = ""
     """DroNet's Keras ``model_weights.h5`` for ``dronet-pretrained``; empty:
     ``$ORCHARDNAV_DRONET_WEIGHTS``."""
@@ -114,6 +121,7 @@ class ReproduceProfile:
         for s in self.speeds:
             base.replace(speed=s)
         base.replace(missing_rate=self.gap_missing_rate)
+        FlightConditions(preset=self.mission_preset, row_length=self.mission_row_length)
 
     @property
     def trained(self) -> tuple[str, ...]:
@@ -195,7 +203,7 @@ def tiny_reproduce() -> ReproduceProfile:
         name="tiny", loop=loop, training_rows=(1,), unseen_rows=(6,), distance_flights=1,
         orchards=("walnut",), orchard_rows=(3,), orchard_flights_per_row=1, orchard_row_length=6.0,
         speeds=(0.6, 1.0), speed_flights_per_row=1, latency_iterations=5, histogram_ticks=50,
-        memory=2, memory_stride=4, gap_flights_per_row=1,
+        memory=2, memory_stride=4, gap_flights_per_row=1, mission_lanes=(1, 2), mission_row_length=6.0,
     )
 
 

@@ -17,7 +17,8 @@ Per seed ``S`` (``W/seed_S/``):
    watching (`report.reference`), after ``done.json``, so a seed finished before it existed
    gets it on a rerun; then, likewise, beyond the paper (`report.beyond`): ``monitor/``, a risk
    monitor fitted to the VAE loop's policies and judged on its flights, and ``vae-memory/`` with
-   ``gaps/``, the VAE loop with a memory policy and both loops' policies in rows with gaps.
+   ``gaps/``, the VAE loop with a memory policy and both loops' policies in rows with gaps, and
+   ``mission/``, a row-end detector and a whole block flown with it.
 
 ``timings.json`` holds the wall-clock seconds each step took (summed over reruns).
 
@@ -127,7 +128,7 @@ def run_reproduce(
 
     One process writes a workdir at a time (`FolderLock`). A rerun with more seeds adds them.
     """
-    from orchardnav.report.beyond import write_memory, write_monitor
+    from orchardnav.report.beyond import write_memory, write_mission, write_monitor
     from orchardnav.report.document import write_report
     from orchardnav.report.reference import write_reference
 
@@ -147,6 +148,7 @@ def run_reproduce(
             write_reference(workdir, profile, seed)
             write_monitor(workdir, seed, progress)
             write_memory(workdir, profile, seed, workers, progress)
+            write_mission(workdir, profile, seed, progress)
         return write_report(workdir, profile, seed_list)
 
 
