@@ -51,6 +51,10 @@ def fly(
     image_size: int = typer.Option(96, help="Camera width and height, px (the controller's training "
                                             "camera)."),
     watch: bool = typer.Option(True, help="The simulated pilot watches in the lanes and takes over."),
+    camera_window_m: float = typer.Option(10.0, "--camera-window", help="The camera's row-end flag counts "
+                                          "within this of the row's last tree by the plan (GPS), m."),
+    gps_denied: bool = typer.Option(False, "--gps-denied", help="The camera alone decides the row's end "
+                                    "(no window; the geofence still catches a miss)."),
     seed: int = typer.Option(0, help="Seeds the start, the gusts and the pilot."),
     progress: bool = typer.Option(True, help="Progress bars (on a terminal)."),
 ) -> None:
@@ -74,12 +78,13 @@ def fly(
     conditions = FlightConditions(preset=preset, row_length=row_length, speed=speed)
     plan = PlanConfig(lanes=None if lanes is None else tuple(ints(lanes, "--lanes")))
     camera = SimConfig(image_width=image_size, image_height=image_size)
-    cfg = BlockConfig(conditions=conditions, plan=plan, sim=camera, pilot=PilotConfig() if watch else None)
+    cfg = BlockConfig(conditions=conditions, plan=plan, sim=camera, pilot=PilotConfig() if watch else None,
+                      camera_window_m=None if gps_denied else camera_window_m)
     agent, detector = load_controller(controller), load_row_end(row_end)
     make_folder(out, "folder", "--out")
     result, _ = fly_block(agent, detector, cfg, seed=seed, progress=progress)
     summary = {"controller": str(controller.resolve()), "row_end": str(row_end.resolve()), "preset": preset,
-               "speed": speed, "seed": seed, **result.summary()}
+               "speed": speed, "seed": seed, "camera_window_m": cfg.camera_window_m, **result.summary()}
     tmp = out / ".mission.json.tmp"
     tmp.write_text(json.dumps(summary, indent=1))
     tmp.replace(out / "mission.json")

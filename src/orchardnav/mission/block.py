@@ -2,7 +2,8 @@
 the camera, a planned headland turn into the next lane (``orchardnav mission fly``).
 
 In a lane the policy steers, seeing every frame, and the simulated pilot watches and takes over
-as in the imitation loop (`pilot.shared_control`). The row-end detector
+as in the imitation loop (`pilot.shared_control`). Once the plan (GPS) puts the drone within
+``camera_window_m`` of the lane's last trunk, the row-end detector
 (`models.row_end.RowEndDetector`) watches every frame; when its flag rises the planner takes
 control: it follows the plan's turn (`mission.plan`) by pure pursuit (`mission.follow`), nobody
 watching, into the next lane, where the policy takes over again. Should the camera miss the end,
@@ -50,12 +51,17 @@ class BlockConfig:
     """The simulated pilot watching in the lanes; None: nobody watches."""
     geofence_m: float = 3.0
     """The planner takes over this far past the lane's last trunk if the camera has not, m."""
+    camera_window_m: float | None = 10.0
+    """The camera's row-end flag counts only within this of the lane's last trunk by the plan
+    (GPS says the end is near, the camera says where), m; None: the camera alone (GPS-denied)."""
     row_time_factor: float = 3.0
     """A lane times out after this many times its length at the flight's speed."""
 
     def __post_init__(self) -> None:
         if not (self.geofence_m > 0 and self.row_time_factor > 1):
             raise ValueError(f"need geofence_m > 0 and row_time_factor > 1, got {self}")
+        if self.camera_window_m is not None and not self.camera_window_m > 0:
+            raise ValueError(f"camera_window_m must be > 0 or None, got {self.camera_window_m}")
 
 
 @dataclass
@@ -144,7 +150,8 @@ def _fly_row(sim: OrchardSim, leg: RowLeg, agent: Controller, detector: Any, pil
     while sim.time - t0 < limit:
         obs = {OBS_IMAGE: sim.render(), OBS_STATE: sim.policy_state()}
         row = sim.row_state()
-        seen = detector.update(obs)
+        near = cfg.camera_window_m is None or row.progress >= end - cfg.camera_window_m
+        seen = near and detector.update(obs)
         if seen or row.progress >= end + cfg.geofence_m:
             rec.outcome, rec.ended_by = "complete", "camera" if seen else "geofence"
             rec.end_before_m = end - row.progress
