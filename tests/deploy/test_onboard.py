@@ -46,7 +46,7 @@ class Served:
     The vehicle is made, flown and closed in that thread: its renderer's GL context is the thread's.
     """
 
-    def __init__(self, conditions: FlightConditions, pilot: PilotConfig | None) -> None:
+    def __init__(self, conditions: FlightConditions, pilot: PilotConfig | None, block: bool = False) -> None:
         self.port, self.cam_port = _free_port(), _free_port(socket.SOCK_STREAM)
         self.lines: list[tuple[float, str]] = []
         self._stop = threading.Event()
@@ -56,7 +56,8 @@ class Served:
             self.vehicle = SimVehicle(f"udpout:127.0.0.1:{self.port}", conditions,
                                       SimConfig(image_width=48, image_height=48), pilot, seed=0,
                                       camera_out=f"orchardnav://127.0.0.1:{self.cam_port}",
-                                      log=lambda line: self.lines.append((time.monotonic(), line)))
+                                      log=lambda line: self.lines.append((time.monotonic(), line)),
+                                      block=block)
             ready.set()
             try:
                 self.vehicle.serve(self._stop.is_set)
@@ -263,3 +264,38 @@ def test_a_camera_that_never_delivers_and_an_onnx_file_of_another_size_are_refus
         assert proc.returncode != 0 and "--frame-size" in out.splitlines()[-1], out
     finally:
         served.close()
+
+
+def test_a_mission_over_mavlink_flies_a_lane_turns_by_position_setpoints_and_flies_the_next(tmp_path):
+    from orchardnav.models.row_end import RowEndConfig, RowEndDetector, save_row_end
+    from orchardnav.models.vae import VAEConfig
+    from orchardnav.world.generate import make_orchard
+
+    conditions = FlightConditions(row=1, row_length=6.0)
+    make_orchard(conditions.orchard_options()).save(tmp_path / "block.json")
+    straight = small_vae_run(tmp_path / "straight", gain=0.0)  # the policy's command is 0: straight on
+    never = RowEndDetector(RowEndConfig(VAEConfig(image_size=32, latent_dim=8, channels=(4, 4, 8, 8, 8)),
+                                        hidden=(4,)))
+    with torch.no_grad():
+        never.head[-1].weight.zero_()
+        never.head[-1].bias.fill_(-20.0)  # the camera never sees the end: the geofence ends each lane
+    save_row_end(never, tmp_path / "detector")
+    served = Served(conditions, None, block=True)
+    v = served.vehicle
+    try:
+        proc = served.fly(straight, "--arm", "--mission", str(tmp_path / "block.json"), "--row-end",
+                          str(tmp_path / "detector"), "--lanes", "1,2", "--max-time", "150")
+        out, _ = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        served.close()
+    assert proc.returncode == 0, out
+    summary = _summary(out)
+    assert summary["outcome"] == "mission complete" and summary["lanes_done"] == 2, out
+    assert summary["turn_ticks"] > 30 and not v.state.crashed
+    assert "lane 1 ended by the geofence" in out and "the policy flies lane 2" in out
+    assert any("lane 2, flown -x" in line for _, line in served.lines)
+    x, y = float(v.sim.data.qpos[0]), float(v.sim.data.qpos[1])
+    half = v.sim.spec.row_spacing / 2  # lane 2 flown back past its first tree (straight on: no pilot steers)
+    assert x < 0.0 and abs(y - v.sim.spec.lane_center_y(2)) < half

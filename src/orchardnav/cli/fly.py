@@ -37,6 +37,17 @@ def fly(
     device: str = typer.Option("cpu", help="Where a torch controller runs: cpu, cuda, auto."),
     monitor: Path | None = typer.Option(None, help="A risk monitor (orchardnav monitor fit's OUT/monitor): "
                                                    "warns the ground station (STATUSTEXT) when it alarms."),
+    mission: Path | None = typer.Option(None, help="Fly a whole block: its layout, an orchard JSON "
+                                        "(orchardnav world make); needs --row-end (docs/mission.md)."),
+    row_end: Path | None = typer.Option(None, "--row-end", help="The row-end detector of a mission "
+                                        "(orchardnav mission row-end's OUT/detector)."),
+    lanes: str | None = typer.Option(None, help="A mission's lanes in the order flown (default: all)."),
+    block_origin: str = typer.Option("0,0", help="A mission's block origin (line 0's first tree slot) "
+                                     "in the autopilot's local frame: EAST,NORTH m."),
+    block_heading: float = typer.Option(0.0, help="A mission's row direction, degrees anticlockwise "
+                                        "from east."),
+    camera_window: float = typer.Option(10.0, help="A mission's camera row-end flag counts within this "
+                                        "of the row's end by the plan, m."),
 ) -> None:
     """Fly a trained controller over MAVLink: camera and telemetry in, yaw-rate setpoints out at
     30 Hz, the pilot's take-overs followed, every tick recorded with --record. Ctrl-C stops cleanly
@@ -65,11 +76,14 @@ def fly(
         from orchardnav.models.monitor import load_monitor
 
         risk = load_monitor(monitor)
+    legs = None
+    if mission is not None or row_end is not None:
+        legs = _mission_legs(mission, row_end, lanes, block_origin, block_heading, camera_window)
     cam = open_camera(camera)
     link = MavLink(connect, source_system=1, source_component=191, peer_component=1)
     recorder = None
     try:
-        loop = OnboardLoop(link, cam, policy, ap, cfg, log=typer.echo, monitor=risk)
+        loop = OnboardLoop(link, cam, policy, ap, cfg, log=typer.echo, monitor=risk, mission=legs)
         loop.connect()
         frame = cam.latest()
         assert frame is not None
@@ -96,3 +110,26 @@ def fly(
     typer.echo(json.dumps(summary_dict(summary)))
     if record is not None:
         typer.echo(f"recorded {summary.recorded} ticks into {record}")
+
+
+def _mission_legs(block: Path | None, row_end: Path | None, lanes: str | None, origin: str,
+                  heading_deg: float, camera_window: float):
+    """The onboard mission of ``--mission`` and ``--row-end`` (both or neither)."""
+    import math
+
+    from orchardnav.cli.flags import ints
+    from orchardnav.deploy.mission import BlockFrame, LegsConfig, MissionLegs
+    from orchardnav.mission.plan import PlanConfig, plan_block
+    from orchardnav.models.row_end import load_row_end
+    from orchardnav.world.spec import OrchardSpec
+
+    if block is None or row_end is None:
+        raise OrchardNavError("a mission needs both --mission BLOCK.json and --row-end DETECTOR")
+    try:
+        east, north = (float(v) for v in origin.split(","))
+    except ValueError:
+        raise OrchardNavError(f"--block-origin: expected EAST,NORTH in metres, got {origin!r}") from None
+    spec = OrchardSpec.load(block)
+    plan = plan_block(spec, PlanConfig(lanes=None if lanes is None else tuple(ints(lanes, "--lanes"))))
+    frame = BlockFrame(east, north, math.radians(heading_deg))
+    return MissionLegs(plan, load_row_end(row_end), frame, LegsConfig(camera_window_m=camera_window))

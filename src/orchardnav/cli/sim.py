@@ -78,7 +78,7 @@ def _serve(kw: dict[str, Any], values: dict[str, dict[str, Any]]) -> None:
     pilot = PilotConfig() if kw["pilot"] == "simulated" else None
     vehicle = SimVehicle(kw["mavlink"], conditions, sim, pilot,
                          seed=kw["seed"], camera_out=kw["camera_out"], in_air=kw["in_air"],
-                         log=typer.echo)
+                         log=typer.echo, block=kw["block"])
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
@@ -106,6 +106,8 @@ app.command("serve")(command_with_configs(
                                          "by switching to POSCTL; none: nobody does.")),
         param("in_air", bool, typer.Option(False, help="Start armed in the air in POSCTL, as after the "
                                            "pilot's take-off (default: on the ground, disarmed).")),
+        param("block", bool, typer.Option(False, help="A whole block is flown (fly --mission): no landing "
+                                          "past the row's end; the pilot watches the lane the drone is in.")),
         param("seed", int, typer.Option(0, help="Seeds the flight (start offset, gusts) and the pilot.")),
         param("max_time", float | None, typer.Option(None, help="Stop serving after this long, s.")),
     ],

@@ -55,6 +55,11 @@ def px4_mode_name(custom_mode: int) -> str:
     return names[main]
 
 
+POSITION_SETPOINT_MASK = 0x8F8
+"""Type mask of a position setpoint: x, y, z and yaw used; velocity, acceleration and yaw rate
+ignored (PX4 and ArduPilot alike, in ``MAV_FRAME_LOCAL_NED``)."""
+
+
 @dataclass(frozen=True)
 class Setpoint:
     """The fields of one ``SET_POSITION_TARGET_LOCAL_NED`` (m, m/s, rad/s; NED)."""
@@ -66,6 +71,12 @@ class Setpoint:
     vy: float
     vz: float
     yaw_rate: float
+    x: float = 0.0
+    """North, m (position setpoints)."""
+    y: float = 0.0
+    """East, m (position setpoints)."""
+    yaw: float = 0.0
+    """Heading, rad, clockwise from north (position setpoints)."""
 
 
 @dataclass(frozen=True)
@@ -115,6 +126,15 @@ class Autopilot:
         vz = ARDUPILOT_HEIGHT_GAIN * (z_hold_ned - z_ned)
         return Setpoint(mav.MAV_FRAME_BODY_OFFSET_NED, ARDUPILOT_SETPOINT_MASK, 0.0, speed, 0.0, vz,
                         yaw_rate_ned)
+
+
+def position_setpoint(north: float, east: float, z_hold_ned: float, yaw_ned: float) -> Setpoint:
+    """Go to (``north``, ``east``) m in the local NED frame at ``z_hold_ned`` m, facing ``yaw_ned``
+    rad: a waypoint leg as either autopilot flies it (its own position controller)."""
+    if not all(math.isfinite(v) for v in (north, east, z_hold_ned, yaw_ned)):
+        raise OrchardNavError("position setpoint inputs must be finite")
+    return Setpoint(mav.MAV_FRAME_LOCAL_NED, POSITION_SETPOINT_MASK, z_hold_ned, 0.0, 0.0, 0.0, 0.0,
+                    north, east, yaw_ned)
 
 
 AUTOPILOTS = {

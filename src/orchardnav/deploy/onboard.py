@@ -17,6 +17,12 @@ Each tick:
    the policy's own command in the extra column ``agent_command``. Ticks in other modes
    (take-off, landing, RTL) and ticks without a fresh frame are not data and are not recorded.
 
+With a mission (`orchardnav.deploy.mission.MissionLegs`, ``orchardnav fly --mission``) the loop
+flies a whole block: each new frame in a lane goes to the row-end detector too; when the lane
+ends, the turn into the next one goes out as position and heading setpoints
+(`autopilot.position_setpoint`) until it is done and the policy flies the next lane. Turn ticks
+are not recorded (they are the planner's, not data). After the last lane the loop stops.
+
 It streams for ``stream_s`` (> 1 s) before asking for the agent mode once; after that the mode
 is the pilot's to switch. It stops on `stop` (SIGINT), at ``max_time_s``, or when the vehicle
 disarms after it flew, leaving the vehicle in the hand-back mode (PX4 POSCTL, ArduPilot LOITER).
@@ -37,7 +43,7 @@ from orchardnav.controller import Controller
 from orchardnav.data.recorder import Recorder
 from orchardnav.data.schema import EpisodeMeta
 from orchardnav.deploy import frames as F
-from orchardnav.deploy.autopilot import Autopilot
+from orchardnav.deploy.autopilot import Autopilot, Setpoint, position_setpoint
 from orchardnav.deploy.camera import CameraSource
 from orchardnav.deploy.link import MavLink, mav
 from orchardnav.deploy.watchdog import (
@@ -115,6 +121,10 @@ class OnboardSummary:
     handbacks: int = 0
     warnings: int = 0
     """STATUSTEXT warnings of the risk monitor sent to the ground station."""
+    lanes_done: int = 0
+    """With a mission: lanes ended (by the camera or the geofence)."""
+    turn_ticks: int = 0
+    """With a mission: ticks the planner's turns flew (position setpoints)."""
     events: list[tuple[float, str]] = field(default_factory=list)
     """(time since start, s; what) for every change: mode, who flies, watchdog verdict."""
     setpoints: list[tuple[float, float, float]] = field(default_factory=list)
@@ -139,14 +149,16 @@ class OnboardLoop:
             ``risk_score``); when it alarms while the agent flies, a STATUSTEXT warning goes to
             the ground station (again every ``cfg.warn_every_s`` while it stays on). Its time
             counts in the inference watchdog's.
+        mission: a whole-block mission (`orchardnav.deploy.mission.MissionLegs`), or None: the
+            policy flies on until stopped.
     """
 
     def __init__(self, link: MavLink, camera: CameraSource, controller: Controller, autopilot: Autopilot,
                  cfg: OnboardConfig | None = None, recorder: Recorder | None = None,
                  meta: EpisodeMeta | None = None, log: Callable[[str], None] = print,
-                 monitor: Any = None) -> None:
+                 monitor: Any = None, mission: Any = None) -> None:
         self.link, self.camera, self.controller, self.autopilot = link, camera, controller, autopilot
-        self.monitor = monitor
+        self.monitor, self.mission = monitor, mission
         self.cfg = cfg or OnboardConfig()
         self.recorder, self.meta, self.log = recorder, meta, log
         self.watchdog = Watchdog(self.cfg.watchdog)
@@ -202,11 +214,44 @@ class OnboardLoop:
 
     def _send(self, att: Any, pos: Any, yaw_rate_flu: float, speed: float, z_hold: float) -> None:
         sp = self.autopilot.setpoint(float(att.yaw), speed, z_hold, float(pos.z), yaw_rate_flu)
+        self._send_setpoint(sp, speed)
+
+    def _send_setpoint(self, sp: Setpoint, speed: float) -> None:
         t = self.link.target
         self.link.mav.set_position_target_local_ned_send(
-            self.link.time_boot_ms(), t[0], t[1], sp.frame, sp.type_mask, 0.0, 0.0, sp.z,
-            sp.vx, sp.vy, sp.vz, 0.0, 0.0, 0.0, 0.0, sp.yaw_rate)
+            self.link.time_boot_ms(), t[0], t[1], sp.frame, sp.type_mask, sp.x, sp.y, sp.z,
+            sp.vx, sp.vy, sp.vz, 0.0, 0.0, 0.0, sp.yaw, sp.yaw_rate)
         self.summary.setpoints.append((time.monotonic() - self._start, speed, sp.yaw_rate))
+
+    def _mission_frame(self, obs: dict, pos: Any) -> bool:
+        """A new frame in a lane for the mission; True when the mission is complete."""
+        from orchardnav.deploy.mission import DONE
+
+        m = self.mission
+        lane = m.plan.rows[m.index].lane
+        if not m.watch_row(obs, np.array([float(pos.y), float(pos.x)])):
+            return False
+        self.summary.lanes_done += 1
+        self._event(f"mission: lane {lane} ended by the {m.ended_by[-1]}"
+                    + ("; mission complete" if m.phase == DONE else "; the planner turns"))
+        return m.phase == DONE
+
+    def _turn_setpoint(self, pos: Any, z_hold: float) -> Setpoint | None:
+        """On a mission's turn, the position setpoint that leads round it; None off a turn (the
+        turn just done: the policy flies the next lane, its memory forgotten)."""
+        from orchardnav.deploy.mission import TURN
+
+        m = self.mission
+        if m is None or m.phase != TURN:
+            return None
+        target = m.turn_target(np.array([float(pos.y), float(pos.x)]))
+        if target is None:
+            self._event(f"mission: the policy flies lane {m.plan.rows[m.index].lane}")
+            self.controller.reset()
+            return None
+        east, north, yaw_enu = target
+        self.summary.turn_ticks += 1
+        return position_setpoint(north, east, z_hold, F.yaw_ned(yaw_enu))
 
     def run(self) -> OnboardSummary:
         """Fly until stopped; returns the summary (the episode is ended whatever happens)."""
@@ -286,6 +331,9 @@ class OnboardLoop:
                     t0 = time.perf_counter()
                     obs = {OBS_IMAGE: latest[0], OBS_STATE: state}
                     command = float(self.controller.select_action(obs))
+                    if self.mission is not None and flying and self._mission_frame(obs, pos):
+                        s.outcome = "mission complete"
+                        break
                     if self.monitor is not None:
                         risk = float(self.monitor.score(obs))
                         last_warned = self._warn(risk, now, last_warned, flying and who == AGENT)
@@ -297,8 +345,11 @@ class OnboardLoop:
                     if overrun.action == HOLD:
                         v = overrun
                         self._event(f"watchdog: hold ({v.reason})")
+                turn = self._turn_setpoint(pos, z_hold) if z_hold is not None and v.action == FLY else None
                 if z_hold is not None:
-                    if v.action == FLY:
+                    if turn is not None:
+                        self._send_setpoint(turn, c.speed)
+                    elif v.action == FLY:
                         self._send(att, pos, math.radians(MAX_YAW_RATE_DEG) * command, c.speed, z_hold)
                     else:
                         s.hold_ticks += 1
@@ -314,7 +365,7 @@ class OnboardLoop:
                 if flying:
                     s.agent_ticks += who == AGENT
                     s.pilot_ticks += who == PILOT
-                if self.recorder is not None and flying and new_frame and v.action == FLY:
+                if self.recorder is not None and flying and new_frame and v.action == FLY and turn is None:
                     measured = -float(att.yawspeed)  # FRD → FLU
                     pcmd = pilot_command(measured) if who == PILOT else math.nan
                     flown = command if who == AGENT else pcmd
@@ -360,4 +411,5 @@ class OnboardLoop:
 def summary_dict(s: OnboardSummary) -> dict[str, Any]:
     """The summary as JSON-ready numbers (events and setpoints left out)."""
     return {k: getattr(s, k) for k in ("outcome", "ticks", "agent_ticks", "pilot_ticks", "hold_ticks",
-                                       "stop_ticks", "recorded", "takeovers", "handbacks", "warnings")}
+                                       "stop_ticks", "recorded", "takeovers", "handbacks", "warnings",
+                                       "lanes_done", "turn_ticks")}

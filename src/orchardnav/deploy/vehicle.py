@@ -124,11 +124,14 @@ class SimVehicle:
         camera_out: ``orchardnav://HOST:PORT`` to serve the camera on, or None.
         in_air: start armed in the air in POSCTL, as after the pilot's take-off.
         log: where status lines go.
+        block: a whole block is flown (``orchardnav fly --mission``): no landing past the row's
+            end, and the pilot watches whichever lane the drone is in, either way, and not in
+            the headland.
     """
 
     def __init__(self, url: str, conditions: FlightConditions, sim_config: SimConfig | None = None,
                  pilot: PilotConfig | None = None, seed: int = 0, camera_out: str | None = None,
-                 in_air: bool = False, log: Callable[[str], None] = print) -> None:
+                 in_air: bool = False, log: Callable[[str], None] = print, block: bool = False) -> None:
         self.cfg = sim_config or SimConfig()
         self.conditions = conditions
         self.log = log
@@ -136,6 +139,9 @@ class SimVehicle:
         self.env.reset(seed=seed)
         self.sim = self.env.sim
         assert self.sim is not None
+        self.block = block
+        xs = [t.base[0] for t in self.sim.spec.trees] or [0.0, self.sim.spec.row_length]
+        self._block_x = (min(xs), max(xs))
         self.sim.data.qvel[:] = 0.0  # hovering at the row's entrance
         self.pilot = SimulatedPilot(pilot, seed=seed, ctrl_dt=self.cfg.ctrl_dt) if pilot else None
         self.params = {k: v for k, (v, _) in PARAMS.items()}
@@ -405,7 +411,8 @@ class SimVehicle:
     def _pilot(self, now: float) -> None:
         """The simulated pilot: watch, take over by switch, steer, hand back by switch."""
         s, sim = self.state, self.sim
-        if self.pilot is None or not s.in_air:
+        in_lane = self._lane_of_block() if self.block else True
+        if self.pilot is None or not s.in_air or not in_lane:  # the headland: the planner's turn
             return
         if s.mode == "OFFBOARD" or s.pilot_flying:
             wants = self.pilot.watch.update(sim.row_state(), self.conditions.speed)
@@ -422,6 +429,22 @@ class SimVehicle:
         else:
             s.yaw_stick = s.pitch_stick = 0.0
 
+    def _lane_of_block(self) -> bool:
+        """In a block: put the pilot's watch on the lane the drone is in, the way it flies; False
+        in the headland."""
+        sim, d = self.sim, self.sim.drone_state()
+        x, y = float(d.pos[0]), float(d.pos[1])
+        if not self._block_x[0] - 0.5 <= x <= self._block_x[1] + 0.5:
+            return False
+        lane = min(max(int(math.floor(y / sim.spec.row_spacing)), 0), sim.spec.n_lanes - 1)
+        direction = 1 if math.cos(float(d.rpy[2])) >= 0.0 else -1
+        if (lane, direction) != (sim.lane, sim.direction):
+            sim.enter_lane(lane, direction)
+            if self.pilot is not None:
+                self.pilot.reset()
+            self.log(f"lane {lane}, flown {'+x' if direction == 1 else '-x'}")
+        return True
+
     def tick(self, now: float) -> None:
         """One control tick: messages in, the pilot, the physics, telemetry and camera out."""
         for msg in self.link.poll():
@@ -433,8 +456,8 @@ class SimVehicle:
             self.status(f"Offboard lost: no setpoint for {self.params['COM_OF_LOSS_T']:g} s, {fallback}",
                         mav.MAV_SEVERITY_WARNING)
             self._enter(fallback)
-        if s.in_air and s.mode in ("OFFBOARD", "POSCTL", "ALTCTL", "MANUAL", "STABILIZED") \
-                and float(sim.data.qpos[0]) > sim.end_x:
+        flown = s.mode in ("OFFBOARD", "POSCTL", "ALTCTL", "MANUAL", "STABILIZED")
+        if not self.block and s.in_air and flown and float(sim.data.qpos[0]) > sim.end_x:
             self.status("end of the row: landing")
             s.pilot_flying = False
             self._enter("AUTO.LAND")
