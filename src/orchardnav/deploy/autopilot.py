@@ -55,7 +55,7 @@ def px4_mode_name(custom_mode: int) -> str:
     return names[main]
 
 
-POSITION_SETPOINT_MASK = 0x8F8
+POSITION_SETPOINT_MASK = 0x9F8
 """Type mask of a position setpoint: x, y, z and yaw used; velocity, acceleration and yaw rate
 ignored (PX4 and ArduPilot alike, in ``MAV_FRAME_LOCAL_NED``)."""
 
