@@ -191,7 +191,7 @@ def test_every_command_has_help() -> None:
                  ["bench", "data"], ["bench", "train"], ["bench", "latency"], ["bench", "rollout"],
                  ["bench", "memory"], ["bench", "estimate"],
                  ["export"], ["fly"], ["sim", "serve"], ["sim", "fly"], ["monitor", "fit"],
-                 ["monitor", "assist"], ["eval", "gaps"]):
+                 ["monitor", "assist"], ["eval", "gaps"], ["mission", "row-end"], ["mission", "fly"]):
         assert "Usage" in invoke(*args, "--help"), args
 
 
