@@ -235,6 +235,30 @@ def test_the_risk_monitor_warns_the_ground_station_while_it_alarms(run, tmp_path
     assert np.isfinite(ticks["risk_score"]).all() and len(ticks) > 10
 
 
+def test_above_the_second_threshold_the_drone_holds_and_the_ground_station_is_told(run, tmp_path):
+    served = Served(FlightConditions(row_length=30.0), None)
+    v = served.vehicle
+    monitor = _alarming_monitor(run, tmp_path / "monitor")
+    try:
+        proc = served.fly(run, "--arm", "--monitor", str(monitor), "--hold-risk", "-1")
+        served.wait(lambda: v.state.mode == "OFFBOARD", 45, "OFFBOARD")
+        x0 = float(v.sim.data.qpos[0])
+        served.wait(lambda: any("holding" in text for _, _, text in v.status_received), 10, "the hold")
+        time.sleep(3.0)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        served.close()
+    assert proc.returncode == 0, out
+    summary = _summary(out)
+    assert summary["risk_holds"] == 1 and summary["hold_ticks"] > 60  # held from the first frame on
+    assert abs(float(v.sim.data.qpos[0]) - x0) < 1.0  # it did not fly on
+    held = [(severity, text) for _, severity, text in v.status_received if "holding" in text]
+    assert held and held[0][0] == 2  # MAV_SEVERITY_CRITICAL
+
+
 @pytest.mark.parametrize(("args", "match"), [
     (["--connect", "localhost"], "is not one of"),
     (["--camera", "/no/such/video.mp4"], "/no/such/video.mp4"),

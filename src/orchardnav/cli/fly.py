@@ -37,6 +37,9 @@ def fly(
     device: str = typer.Option("cpu", help="Where a torch controller runs: cpu, cuda, auto."),
     monitor: Path | None = typer.Option(None, help="A risk monitor (orchardnav monitor fit's OUT/monitor): "
                                                    "warns the ground station (STATUSTEXT) when it alarms."),
+    hold_risk: float | None = typer.Option(None, help="With --monitor: at or above this score the drone "
+                                           "holds position until the pilot takes over or the score drops "
+                                           "(a second threshold; default: never)."),
     mission: Path | None = typer.Option(None, help="Fly a whole block: its layout, an orchard JSON "
                                         "(orchardnav world make); needs --row-end (docs/mission.md)."),
     row_end: Path | None = typer.Option(None, "--row-end", help="The row-end detector of a mission "
@@ -66,8 +69,10 @@ def fly(
     if iteration < 0:
         raise OrchardNavError(f"--iteration must be ≥ 0, got {iteration}")
     mavlink_address(connect)
+    if hold_risk is not None and monitor is None:
+        raise OrchardNavError("--hold-risk is a risk monitor's second threshold: give --monitor too")
     cfg = OnboardConfig(speed=speed, height=height, engage=engage, arm=arm, rc_channel=rc_channel,
-                        max_time_s=max_time)
+                        max_time_s=max_time, hold_risk=hold_risk)
     if not controller.exists():
         raise OrchardNavError(f"--controller {controller}: no such run folder or .onnx file")
     policy = load_controller(controller, device=str(resolve_device(device)))

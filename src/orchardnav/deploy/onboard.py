@@ -17,6 +17,10 @@ Each tick:
    the policy's own command in the extra column ``agent_command``. Ticks in other modes
    (take-off, landing, RTL) and ticks without a fresh frame are not data and are not recorded.
 
+With a risk monitor, a STATUSTEXT warning goes to the ground station while its alarm is on and
+the agent flies; at or above a second threshold (``hold_risk``) the drone holds position, the
+ground station told why, until the score drops or the pilot takes over.
+
 With a mission (`orchardnav.deploy.mission.MissionLegs`, ``orchardnav fly --mission``) the loop
 flies a whole block: each new frame in a lane goes to the row-end detector too; when the lane
 ends, the turn into the next one goes out as position and heading setpoints
@@ -98,11 +102,17 @@ class OnboardConfig:
     warn_every_s: float = 2.0
     """With a risk monitor: while its alarm stays on, the ground station is warned again this
     often, s."""
+    hold_risk: float | None = None
+    """With a risk monitor: at or above this score, while the agent flies, the drone holds
+    position (no forward speed, no turn) and the ground station is told why, until the score
+    drops below it or the pilot takes over; None: never."""
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0 or not self.speed >= 0 or self.stream_s <= 1.0:
             raise OrchardNavError(f"onboard loop needs rate_hz > 0, speed ≥ 0 and stream_s > 1 s, got {self}")
+        if self.hold_risk is not None and not math.isfinite(self.hold_risk):
+            raise OrchardNavError(f"hold_risk must be a finite score or None, got {self.hold_risk}")
         if self.rc_channel is not None and not 1 <= self.rc_channel <= 18:
             raise OrchardNavError(f"rc_channel must be in 1–18, got {self.rc_channel}")
 
@@ -121,6 +131,8 @@ class OnboardSummary:
     handbacks: int = 0
     warnings: int = 0
     """STATUSTEXT warnings of the risk monitor sent to the ground station."""
+    risk_holds: int = 0
+    """Times the risk monitor's second threshold (``hold_risk``) made the drone hold position."""
     lanes_done: int = 0
     """With a mission: lanes ended (by the camera or the geofence)."""
     turn_ticks: int = 0
@@ -265,7 +277,7 @@ class OnboardLoop:
         engaged, flew = not c.engage, False
         last_heartbeat_sent = -math.inf
         last_frame_id = -1
-        command, risk, last_warned = 0.0, math.nan, -math.inf
+        command, risk, last_warned, risk_hold = 0.0, math.nan, -math.inf, False
         if self.recorder is not None:
             columns = (AGENT_COMMAND, RISK_SCORE) if self.monitor is not None else (AGENT_COMMAND,)
             self.recorder.begin_episode(self.meta or EpisodeMeta(source="mavlink"), extra_columns=columns)
@@ -337,6 +349,7 @@ class OnboardLoop:
                     if self.monitor is not None:
                         risk = float(self.monitor.score(obs))
                         last_warned = self._warn(risk, now, last_warned, flying and who == AGENT)
+                        risk_hold = self._risk_hold(risk, risk_hold, flying and who == AGENT)
                     inference_s = time.perf_counter() - t0
                     last_frame_id = latest[2]
                     if not math.isfinite(command):
@@ -349,7 +362,7 @@ class OnboardLoop:
                 if z_hold is not None:
                     if turn is not None:
                         self._send_setpoint(turn, c.speed)
-                    elif v.action == FLY:
+                    elif v.action == FLY and not (risk_hold and who == AGENT):
                         self._send(att, pos, math.radians(MAX_YAW_RATE_DEG) * command, c.speed, z_hold)
                     else:
                         s.hold_ticks += 1
@@ -392,6 +405,20 @@ class OnboardLoop:
         self._event(f"monitor: {text}")
         return now
 
+    def _risk_hold(self, risk: float, holding: bool, agent_flies: bool) -> bool:
+        """Whether the drone holds position for the monitor's second threshold from this frame
+        on; entering the hold tells the ground station why (STATUSTEXT, severity CRITICAL)."""
+        limit = self.cfg.hold_risk
+        hold = limit is not None and agent_flies and risk >= limit
+        if hold and not holding:
+            text = f"orchardnav: risk {risk:.3g}, holding: take over"
+            self.link.mav.statustext_send(mav.MAV_SEVERITY_CRITICAL, text.encode()[:50])
+            self.summary.risk_holds += 1
+            self._event(f"monitor: {text}")
+        elif holding and not hold:
+            self._event("monitor: risk below the hold threshold, the agent flies on")
+        return hold
+
     def _finish(self) -> None:
         """Hand the vehicle back (hold mode) if the agent had it, and end the episode."""
         s = self.summary
@@ -412,4 +439,4 @@ def summary_dict(s: OnboardSummary) -> dict[str, Any]:
     """The summary as JSON-ready numbers (events and setpoints left out)."""
     return {k: getattr(s, k) for k in ("outcome", "ticks", "agent_ticks", "pilot_ticks", "hold_ticks",
                                        "stop_ticks", "recorded", "takeovers", "handbacks", "warnings",
-                                       "lanes_done", "turn_ticks")}
+                                       "risk_holds", "lanes_done", "turn_ticks")}
