@@ -251,6 +251,26 @@ def config_of(cls: type, cfg: RunConfig) -> Any:
 # --- resume state ----------------------------------------------------------------------
 
 
+def save_component(module: nn.Module, run_dir: str | Path, model: str, extra: dict[str, Any] | None = None,
+                   train: dict[str, Any] | None = None) -> Path:
+    """Write a module with a ``cfg`` dataclass as a run folder (``config.yaml`` +
+    ``model.safetensors``, each file atomically); ``extra``: what it was fitted from,
+    ``train``: its settings."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    save_weights(module, run_dir / WEIGHTS_FILE, model)
+    write_run_config(run_dir, RunConfig(model, to_dict(module.cfg), train or {}, extra or {}))
+    return run_dir
+
+
+def load_component(run_dir: str | Path, model: str, cfg_cls: type, module_cls: type,
+                   device: str = "cpu") -> Any:
+    """The module of a `save_component` run folder, rebuilt from its config, in eval mode."""
+    module = module_cls(config_of(cfg_cls, read_run_config(run_dir, model=model)))
+    load_weights(module, Path(run_dir) / WEIGHTS_FILE, model)
+    return module.to(device).eval()
+
+
 def save_resume_state(path: str | Path, state: dict[str, Any]) -> None:
     """Write the trainer's state atomically (a killed write leaves the previous one)."""
     path = Path(path)

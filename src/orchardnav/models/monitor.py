@@ -34,17 +34,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from orchardnav.config import to_dict
 from orchardnav.keys import OBS_IMAGE, OBS_STATE, STATE_NAMES
-from orchardnav.models.checkpoint import (
-    WEIGHTS_FILE,
-    RunConfig,
-    config_of,
-    load_weights,
-    read_run_config,
-    save_weights,
-    write_run_config,
-)
+from orchardnav.models.checkpoint import load_component, save_component
 from orchardnav.models.policy import LatentPolicy, PolicyConfig
 from orchardnav.models.vae import VAE, VAEConfig, frame_to_model
 
@@ -190,19 +181,13 @@ def turn_scores(yaw_rates: np.ndarray, window: int, tick_s: float) -> np.ndarray
 
 def save_monitor(monitor: RiskMonitor, run_dir: str | Path, extra: dict[str, Any] | None = None,
                  train: dict[str, Any] | None = None) -> Path:
-    """Write ``monitor`` as a run folder (``config.yaml`` + ``model.safetensors``), each file
-    atomically; ``extra``: what it was fitted from (runs, episodes), ``train``: its settings."""
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    save_weights(monitor, run_dir / WEIGHTS_FILE, NAME)
-    write_run_config(run_dir, RunConfig(NAME, to_dict(monitor.cfg), train or {}, extra or {}))
-    return run_dir
+    """Write ``monitor`` as a run folder (`checkpoint.save_component`); ``extra``: what it was
+    fitted from (runs, episodes), ``train``: its settings."""
+    return save_component(monitor, run_dir, NAME, extra, train)
 
 
 def load_monitor(run_dir: str | Path, device: str = "cpu") -> RiskMonitor:
     """The monitor of a ``orchardnav monitor fit`` run folder, in eval mode on ``device``."""
-    cfg = read_run_config(run_dir, model=NAME)
-    monitor = RiskMonitor(config_of(MonitorConfig, cfg))
-    load_weights(monitor, Path(run_dir) / WEIGHTS_FILE, NAME)
+    monitor = load_component(run_dir, NAME, MonitorConfig, RiskMonitor, device)
     monitor.reset()
-    return monitor.to(device).eval()
+    return monitor

@@ -19,17 +19,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from orchardnav.config import to_dict
 from orchardnav.keys import OBS_IMAGE
-from orchardnav.models.checkpoint import (
-    WEIGHTS_FILE,
-    RunConfig,
-    config_of,
-    load_weights,
-    read_run_config,
-    save_weights,
-    write_run_config,
-)
+from orchardnav.models.checkpoint import load_component, save_component
 from orchardnav.models.vae import Encoder, VAEConfig, frame_to_model
 
 NAME = "row_end_detector"
@@ -132,18 +123,12 @@ def first_flag(probabilities: np.ndarray, threshold: float, confirm_ticks: int) 
 
 def save_row_end(detector: RowEndDetector, run_dir: str | Path, extra: dict[str, Any] | None = None,
                  train: dict[str, Any] | None = None) -> Path:
-    """Write ``detector`` as a run folder (``config.yaml`` + ``model.safetensors``)."""
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    save_weights(detector, run_dir / WEIGHTS_FILE, NAME)
-    write_run_config(run_dir, RunConfig(NAME, to_dict(detector.cfg), train or {}, extra or {}))
-    return run_dir
+    """Write ``detector`` as a run folder (`checkpoint.save_component`)."""
+    return save_component(detector, run_dir, NAME, extra, train)
 
 
 def load_row_end(run_dir: str | Path, device: str = "cpu") -> RowEndDetector:
     """The detector of a run folder (``orchardnav mission row-end``), in eval mode on ``device``."""
-    cfg = read_run_config(run_dir, model=NAME)
-    detector = RowEndDetector(config_of(RowEndConfig, cfg))
-    load_weights(detector, Path(run_dir) / WEIGHTS_FILE, NAME)
+    detector = load_component(run_dir, NAME, RowEndConfig, RowEndDetector, device)
     detector.reset()
-    return detector.to(device).eval()
+    return detector
