@@ -63,3 +63,16 @@ def test_pure_pursuit_steers_onto_the_path_and_round_the_turn():
     assert abs(math.atan2(math.sin(yaw - math.pi), math.cos(yaw - math.pi))) < math.radians(20)  # turned
     with pytest.raises(ValueError, match="waypoints"):
         PathFollower(np.zeros((1, 2)))
+
+
+def test_the_planner_leaves_a_lane_straight_on_at_the_drones_offset():
+    from orchardnav.mission.plan import exit_path
+
+    plan = plan_block(SPEC, PlanConfig(lanes=(1, 2)))
+    row, turn = plan.rows[0], plan.turns[0]
+    y = SPEC.lane_center_y(1) + 0.7  # off the centre line, 5 m before the last trunk
+    path = exit_path(turn, np.array([row.end_x - 5.0, y]), row)
+    assert path[1] == pytest.approx([row.end_x + 2.0, y])  # straight on, out of the row, at its offset
+    assert np.all(path[2:, 0] > row.end_x + 2.0)  # the rest of the turn lies in the open
+    out = exit_path(turn, np.array([row.end_x + 3.0, y]), row)  # already out: straight onto the turn
+    assert out[0] == pytest.approx([row.end_x + 3.0, y]) and np.all(out[1:, 0] > row.end_x + 2.0)

@@ -10,9 +10,10 @@ headlands) and the geofence of the autopilot is set around the block.
 
 `MissionLegs` follows the mission tick by tick: in a lane it watches the camera's row-end flag
 once the drone is within ``camera_window_m`` of the lane's last tree by the plan (a geofence
-``geofence_m`` past it ends the lane if the camera has not), then leads the drone round the
-turn with a carrot ``lookahead_m`` ahead on the path, as position and heading setpoints, and
-hands the next lane back to the policy. After the last lane it is done.
+``geofence_m`` past it ends the lane if the camera has not), then leads the drone straight on
+out of the row and round the turn (`mission.plan.exit_path`) with a carrot ``lookahead_m``
+ahead on the path, as position and heading setpoints, and hands the next lane back to the
+policy. After the last lane it is done.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from orchardnav.mission.plan import BlockPlan
+from orchardnav.mission.plan import BlockPlan, exit_path
 
 ROW, TURN, DONE = "row", "turn", "done"
 """`MissionLegs.phase`."""
@@ -111,7 +112,7 @@ class MissionLegs:
             self.phase = DONE
             return True
         here = self.frame.to_block(east_north)
-        self._path = np.vstack([here, self.plan.turns[self.index]])
+        self._path = exit_path(self.plan.turns[self.index], here, self.plan.rows[self.index])
         self._s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self._path, axis=0), axis=1))])
         self._near, self.phase = 0, TURN
         return True

@@ -5,10 +5,11 @@ In a lane the policy steers, seeing every frame, and the simulated pilot watches
 as in the imitation loop (`pilot.shared_control`). Once the plan (GPS) puts the drone within
 ``camera_window_m`` of the lane's last trunk, the row-end detector
 (`models.row_end.RowEndDetector`) watches every frame; when its flag rises the planner takes
-control: it follows the plan's turn (`mission.plan`) by pure pursuit (`mission.follow`), nobody
-watching, into the next lane, where the policy takes over again. Should the camera miss the end,
-a GPS geofence ``geofence_m`` past the lane's last trunk hands over instead (counted apart: the
-drone must not fly into the headland on the policy). A collision ends the mission.
+control: straight on out of the row at the drone's own offset, the pilot still watching the
+lane, then the plan's turn (`mission.plan.exit_path`), by pure pursuit (`mission.follow`),
+nobody watching, into the next lane, where the policy takes over again. Should the camera miss
+the end, a GPS geofence ``geofence_m`` past the lane's last trunk hands over instead (counted
+apart: the drone must not fly into the headland on the policy). A collision ends the mission.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from orchardnav.controller import Controller
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE, OBS_STATE
 from orchardnav.mission.follow import FollowConfig, PathFollower
-from orchardnav.mission.plan import BlockPlan, PlanConfig, RowLeg, plan_block
+from orchardnav.mission.plan import BlockPlan, PlanConfig, RowLeg, exit_path, plan_block
 from orchardnav.pilot.shared_control import PilotConfig, SimulatedPilot
 from orchardnav.progress import progress_bar
 from orchardnav.sim.config import SimConfig
@@ -33,6 +34,9 @@ from orchardnav.world.generate import make_orchard
 
 AGENT, PILOT, PLANNER = 0, 1, 2
 """Who flew each tick (`BlockResult.flown_by`)."""
+EXIT_WATCH_M = 1.0
+"""On the planner's way out of a lane the pilot watches until the drone is this far past the
+lane's last trunk, m."""
 
 
 @dataclass(frozen=True)
@@ -90,6 +94,8 @@ class TurnRecord:
     to_lane: int
     outcome: str = "timeout"
     """``complete``, ``collision`` or ``timeout``."""
+    interventions: int = 0
+    """The pilot's take-overs on the way out of the row."""
     time_s: float = 0.0
 
 
@@ -110,17 +116,19 @@ class BlockResult:
     """Lanes in the plan."""
 
     def summary(self) -> dict[str, Any]:
-        """Rows completed, interventions per row, time and how each row ended (plain numbers)."""
+        """Rows completed, interventions per row (in the lane and on the way out of it), time and
+        how each row ended (plain numbers)."""
         done = [r for r in self.rows if r.outcome == "complete"]
         flown = [r for r in self.rows if r.ticks]
+        taken = sum(r.interventions for r in self.rows) + sum(t.interventions for t in self.turns)
         return {
             "outcome": self.outcome,
             "rows_planned": self.rows_planned,
             "rows_completed": len(done),
             "rows_flown": len(flown),
             "turns_completed": sum(t.outcome == "complete" for t in self.turns),
-            "interventions": sum(r.interventions for r in self.rows),
-            "interventions_per_row": (sum(r.interventions for r in flown) / len(flown)) if flown else None,
+            "interventions": taken,
+            "interventions_per_row": taken / len(flown) if flown else None,
             "pilot_share": (sum(r.pilot_ticks for r in flown) / max(1, sum(r.ticks for r in flown))),
             "ended_by_camera": sum(r.ended_by == "camera" for r in self.rows),
             "ended_by_geofence": sum(r.ended_by == "geofence" for r in self.rows),
@@ -176,20 +184,32 @@ def _fly_row(sim: OrchardSim, leg: RowLeg, agent: Controller, detector: Any, pil
     return rec
 
 
-def _fly_turn(sim: OrchardSim, path: np.ndarray, rec: TurnRecord, cfg: BlockConfig, track: list,
-              who: list) -> TurnRecord:
-    here = sim.data.qpos[:2].copy()
-    follower = PathFollower(np.vstack([here, path]), cfg.follow)
+def _fly_turn(sim: OrchardSim, path: np.ndarray, row: RowLeg, pilot: SimulatedPilot | None, rec: TurnRecord,
+              cfg: BlockConfig, track: list, who: list) -> TurnRecord:
+    follower = PathFollower(exit_path(path, sim.data.qpos[:2].copy(), row), cfg.follow)
     length = float(np.sum(np.linalg.norm(np.diff(follower.path, axis=0), axis=1)))
     t0, limit = sim.time, 3.0 * length / sim.speed + 10.0
+    flying = False
     while sim.time - t0 < limit:
         s = sim.drone_state()
         if follower.done(s.pos):
             rec.outcome = "complete"
             break
+        in_row = row.direction * (float(s.pos[0]) - row.end_x) < EXIT_WATCH_M
+        if pilot is not None and in_row:  # on the way out the pilot still watches the lane
+            pilot_cmd = pilot.command(sim)
+            was, flying = flying, pilot.watch.update(sim.row_state(), sim.speed)
+            rec.interventions += flying and not was
+        elif flying:  # out of the row: the planner has it
+            pilot.reset()  # type: ignore[union-attr]
+            flying = False
         track.append(s.pos[:2].copy())
-        who.append(PLANNER)
-        sim.fly(follower.yaw_rate(s.pos, float(s.rpy[2]), sim.speed), sim.speed, 0.0, sim.height)
+        who.append(PILOT if flying else PLANNER)
+        yaw_rate = follower.yaw_rate(s.pos, float(s.rpy[2]), sim.speed)
+        if flying:
+            sim.step(pilot_cmd)
+        else:
+            sim.fly(yaw_rate, sim.speed, 0.0, sim.height)
         if sim.collided:
             rec.outcome = "collision"
             break
@@ -232,7 +252,7 @@ def fly_block(agent: Controller, detector: Any, cfg: BlockConfig | None = None, 
                 break
             if i + 1 < len(plan.rows):
                 turn = TurnRecord(plan.rows[i].lane, plan.rows[i + 1].lane)
-                turns.append(_fly_turn(sim, plan.turns[i], turn, cfg, track, who))
+                turns.append(_fly_turn(sim, plan.turns[i], plan.rows[i], pilot, turn, cfg, track, who))
                 if turns[-1].outcome != "complete":
                     outcome = turns[-1].outcome
                     break

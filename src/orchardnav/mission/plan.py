@@ -100,6 +100,19 @@ def turn_path(y_from: float, y_to: float, x_from: float, x_apex: float, x_to: fl
     return np.concatenate(legs)
 
 
+def exit_path(turn: np.ndarray, here: np.ndarray, row: RowLeg, clear_m: float = 2.0) -> np.ndarray:
+    """The path the planner flies when it takes a lane over at ``here`` (2,) world x, y: on
+    straight out of the row, parallel to the lane at the drone's own offset, to ``clear_m`` past
+    the lane's last trunk, then the planned ``turn`` from there (it merges with the centre line
+    in the open, not between the trees)."""
+    here = np.asarray(here, dtype=np.float64)[:2]
+    out_x = row.end_x + row.direction * clear_m
+    rest = turn[row.direction * (turn[:, 0] - out_x) > 0]
+    if row.direction * (here[0] - out_x) >= 0:  # already out of the row
+        return np.vstack([here, rest])
+    return np.vstack([here, [out_x, here[1]], rest])
+
+
 def plan_block(spec: OrchardSpec, cfg: PlanConfig | None = None) -> BlockPlan:
     """The block's plan: each lane of ``cfg.lanes`` flown in alternate directions, and the
     headland turns between them (see the module's docstring)."""
