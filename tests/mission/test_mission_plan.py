@@ -76,3 +76,13 @@ def test_the_planner_leaves_a_lane_straight_on_at_the_drones_offset():
     assert np.all(path[2:, 0] > row.end_x + 2.0)  # the rest of the turn lies in the open
     out = exit_path(turn, np.array([row.end_x + 3.0, y]), row)  # already out: straight onto the turn
     assert out[0] == pytest.approx([row.end_x + 3.0, y]) and np.all(out[1:, 0] > row.end_x + 2.0)
+
+
+def test_a_path_is_done_at_its_end_or_past_it_never_circled():
+    from orchardnav.mission.follow import path_done
+
+    path = np.array([[0.0, 0.0], [5.0, 0.0]])
+    assert path_done(path, np.array([4.8, 0.1]), 0.5)
+    assert path_done(path, np.array([5.6, 1.2]), 0.5)  # missed it by 1.2 m, but past it: done
+    assert not path_done(path, np.array([4.0, 1.2]), 0.5)  # not there yet
+    assert not path_done(path, np.array([6.0, 5.0]), 0.5)  # past, but far off the line

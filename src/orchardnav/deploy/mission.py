@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from orchardnav.mission.follow import path_done
 from orchardnav.mission.plan import BlockPlan, exit_path
 
 ROW, TURN, DONE = "row", "turn", "done"
@@ -123,7 +124,7 @@ class MissionLegs:
         if self.phase != TURN:
             return None
         xy = self.frame.to_block(east_north)
-        if np.hypot(*(self._path[-1] - xy)) <= self.cfg.reached_m:
+        if path_done(self._path, xy, self.cfg.reached_m):
             self.phase, self.index = ROW, self.index + 1
             self.detector.reset()
             return None

@@ -28,6 +28,19 @@ class FollowConfig:
             raise ValueError(f"follow settings must be positive, got {self}")
 
 
+def path_done(path: np.ndarray, xy: np.ndarray, reached_m: float) -> bool:
+    """Whether a drone at ``xy`` (2,) has reached the end of ``path`` (K, 2): within
+    ``reached_m`` of its last waypoint, or past it (beyond the last segment's end, within a
+    lookahead of the line), so that it never circles a point it missed."""
+    end, before = path[-1], path[-2]
+    d = np.asarray(xy, dtype=np.float64)[:2] - end
+    if math.hypot(*d) <= reached_m:
+        return True
+    u = (end - before) / max(float(np.linalg.norm(end - before)), 1e-9)
+    along, across = float(d @ u), abs(float(d[0] * u[1] - d[1] * u[0]))
+    return along >= 0.0 and across <= 4.0 * reached_m
+
+
 class PathFollower:
     """Follows (K, 2) world x, y waypoints from the one nearest the drone onwards.
 
@@ -47,8 +60,8 @@ class PathFollower:
         self._i = 0  # the nearest waypoint so far (never goes back)
 
     def done(self, xy: np.ndarray) -> bool:
-        """Whether the drone at ``xy`` (2,) has reached the last waypoint."""
-        return bool(np.hypot(*(self.path[-1] - np.asarray(xy)[:2])) <= self.cfg.reached_m)
+        """Whether the drone at ``xy`` (2,) has reached the path's end (`path_done`)."""
+        return path_done(self.path, xy, self.cfg.reached_m)
 
     def yaw_rate(self, xy: np.ndarray, yaw: float, speed: float) -> float:
         """rad/s (+ left) for a drone at ``xy`` (2,) world, heading ``yaw`` rad, at ``speed`` m/s."""
