@@ -198,6 +198,23 @@ def test_watchdogs_and_stops_over_mavlink(run):
         served.close()
 
 
+def _fly_until(served: Served, until, run, *args: str) -> str:
+    """``fly`` against ``served`` with ``args`` until ``until()`` returns, then Ctrl-C; its output
+    (it must exit 0). The vehicle is closed whatever happens."""
+    proc = None
+    try:
+        proc = served.fly(run, *args)
+        until()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+        served.close()
+    assert proc.returncode == 0, out
+    return out
+
+
 def _alarming_monitor(run, out):
     """A risk monitor of ``run``'s controller that alarms on every frame."""
     from orchardnav.models.monitor import RiskMonitor, save_monitor
@@ -215,17 +232,12 @@ def test_the_risk_monitor_warns_the_ground_station_while_it_alarms(run, tmp_path
     served = Served(FlightConditions(row_length=30.0), None)
     v = served.vehicle
     monitor = _alarming_monitor(run, tmp_path / "monitor")
-    try:
-        proc = served.fly(run, "--arm", "--monitor", str(monitor), "--record", str(tmp_path / "ds"))
+
+    def until() -> None:
         served.wait(lambda: v.state.mode == "OFFBOARD", 45, "OFFBOARD")
         served.wait(lambda: len(v.status_received) >= 2, 10, "two warnings")
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=20)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        served.close()
-    assert proc.returncode == 0, out
+
+    out = _fly_until(served, until, run, "--arm", "--monitor", str(monitor), "--record", str(tmp_path / "ds"))
     warned = [(t, text) for t, severity, text in v.status_received if text.startswith("orchardnav: risk")]
     assert len(warned) >= 2 and _summary(out)["warnings"] >= len(warned)
     # warned again every warn_every_s while the alarm stays on
@@ -239,19 +251,16 @@ def test_above_the_second_threshold_the_drone_holds_and_the_ground_station_is_to
     served = Served(FlightConditions(row_length=30.0), None)
     v = served.vehicle
     monitor = _alarming_monitor(run, tmp_path / "monitor")
-    try:
-        proc = served.fly(run, "--arm", "--monitor", str(monitor), "--hold-risk", "-1")
+    where = []
+
+    def until() -> None:
         served.wait(lambda: v.state.mode == "OFFBOARD", 45, "OFFBOARD")
-        x0 = float(v.sim.data.qpos[0])
+        where.append(float(v.sim.data.qpos[0]))
         served.wait(lambda: any("holding" in text for _, _, text in v.status_received), 10, "the hold")
         time.sleep(3.0)
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=20)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        served.close()
-    assert proc.returncode == 0, out
+
+    out = _fly_until(served, until, run, "--arm", "--monitor", str(monitor), "--hold-risk", "-1")
+    x0 = where[0]
     summary = _summary(out)
     assert summary["risk_holds"] == 1 and summary["hold_ticks"] > 60  # held from the first frame on
     assert abs(float(v.sim.data.qpos[0]) - x0) < 1.0  # it did not fly on
