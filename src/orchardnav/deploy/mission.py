@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from orchardnav.mission.follow import path_done
+from orchardnav.mission.follow import FollowConfig, PathFollower
 from orchardnav.mission.plan import BlockPlan, exit_path
 
 ROW, TURN, DONE = "row", "turn", "done"
@@ -89,9 +89,7 @@ class MissionLegs:
         self.phase, self.index = ROW, 0
         self.ended_by: list[str] = []
         """How each lane ended: ``camera`` or ``geofence``."""
-        self._path = np.zeros((0, 2))
-        self._s = np.zeros(0)
-        self._near = 0
+        self._turn: PathFollower | None = None
         detector.reset()
 
     def _along(self, xy_block: np.ndarray) -> float:
@@ -103,7 +101,8 @@ class MissionLegs:
         """A new frame in a lane; True when the lane ends now (the turn, or the mission's end, begins)."""
         if self.phase != ROW:
             return False
-        past = self._along(self.frame.to_block(east_north))
+        here = self.frame.to_block(east_north)
+        past = self._along(here)
         near = self.cfg.camera_window_m is None or past >= -self.cfg.camera_window_m
         seen = near and bool(self.detector.update(obs))
         if not (seen or past >= self.cfg.geofence_m):
@@ -112,27 +111,24 @@ class MissionLegs:
         if self.index + 1 >= len(self.plan.rows):
             self.phase = DONE
             return True
-        here = self.frame.to_block(east_north)
-        self._path = exit_path(self.plan.turns[self.index], here, self.plan.rows[self.index])
-        self._s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self._path, axis=0), axis=1))])
-        self._near, self.phase = 0, TURN
+        path = exit_path(self.plan.turns[self.index], here, self.plan.rows[self.index])
+        follow = FollowConfig(lookahead_m=self.cfg.lookahead_m, reached_m=self.cfg.reached_m)
+        self._turn, self.phase = PathFollower(path, follow), TURN
         return True
 
     def turn_target(self, east_north: np.ndarray) -> tuple[float, float, float] | None:
         """On a turn: the carrot (local east, north, m) and the path's heading there (ENU rad);
         None once the turn is done, and the next lane is the policy's."""
-        if self.phase != TURN:
+        turn = self._turn
+        if self.phase != TURN or turn is None:
             return None
         xy = self.frame.to_block(east_north)
-        if path_done(self._path, xy, self.cfg.reached_m):
-            self.phase, self.index = ROW, self.index + 1
+        if turn.done(xy):
+            self.phase, self.index, self._turn = ROW, self.index + 1, None
             self.detector.reset()
             return None
-        window = self._path[self._near:self._near + 40]
-        self._near += int(np.argmin(np.linalg.norm(window - xy, axis=1)))
-        ahead = self._s[self._near] + self.cfg.lookahead_m
-        j = min(int(np.searchsorted(self._s, ahead)), len(self._path) - 1)
+        j = turn.carrot(xy)
         k = max(j, 1)
-        dx, dy = self._path[k] - self._path[k - 1]
-        east, north = self.frame.to_local(self._path[j])
+        dx, dy = turn.path[k] - turn.path[k - 1]
+        east, north = self.frame.to_local(turn.path[j])
         return float(east), float(north), math.atan2(dy, dx) + self.frame.heading

@@ -63,14 +63,19 @@ class PathFollower:
         """Whether the drone at ``xy`` (2,) has reached the path's end (`path_done`)."""
         return path_done(self.path, xy, self.cfg.reached_m)
 
+    def carrot(self, xy: np.ndarray) -> int:
+        """Index of the waypoint ``lookahead_m`` along the path past the one nearest ``xy`` (2,);
+        the nearest is searched ahead of the last one only (a turn passes near itself)."""
+        xy = np.asarray(xy, dtype=np.float64)[:2]
+        window = self.path[self._i:self._i + 40]
+        self._i += int(np.argmin(np.linalg.norm(window - xy, axis=1)))
+        goal_s = self._s[self._i] + self.cfg.lookahead_m
+        return min(int(np.searchsorted(self._s, goal_s)), len(self.path) - 1)
+
     def yaw_rate(self, xy: np.ndarray, yaw: float, speed: float) -> float:
         """rad/s (+ left) for a drone at ``xy`` (2,) world, heading ``yaw`` rad, at ``speed`` m/s."""
         xy = np.asarray(xy, dtype=np.float64)[:2]
-        window = self.path[self._i:self._i + 40]  # search ahead only: a turn passes near itself
-        self._i += int(np.argmin(np.linalg.norm(window - xy, axis=1)))
-        goal_s = self._s[self._i] + self.cfg.lookahead_m
-        j = min(int(np.searchsorted(self._s, goal_s)), len(self.path) - 1)
-        dx, dy = self.path[j] - xy
+        dx, dy = self.path[self.carrot(xy)] - xy
         alpha = wrap_angle(math.atan2(dy, dx) - yaw)
         dist = max(math.hypot(dx, dy), 1e-3)
         rate = 2.0 * max(speed, 0.1) * math.sin(alpha) / dist
