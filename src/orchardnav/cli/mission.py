@@ -61,10 +61,9 @@ def fly(
     """Fly a whole block in the simulator: the policy in each lane, the row's end seen by the
     camera, a planned headland turn into the next lane; rows completed, interventions per row,
     time (docs/mission.md)."""
-    import json
 
     from orchardnav.cli.flags import ints
-    from orchardnav.mission.block import PILOT, BlockConfig, fly_block
+    from orchardnav.mission.block import BlockConfig, fly_block, save_mission
     from orchardnav.mission.plan import PlanConfig
     from orchardnav.models.registry import load_controller
     from orchardnav.models.row_end import load_row_end
@@ -72,8 +71,6 @@ def fly(
     from orchardnav.pilot.shared_control import PilotConfig
     from orchardnav.sim.config import SimConfig
     from orchardnav.world.conditions import FlightConditions
-    from orchardnav.world.generate import make_orchard
-    from orchardnav.world.topdown import Track, save_map
 
     conditions = FlightConditions(preset=preset, row_length=row_length, speed=speed)
     plan = PlanConfig(lanes=None if lanes is None else tuple(ints(lanes, "--lanes")))
@@ -83,17 +80,13 @@ def fly(
     agent, detector = load_controller(controller), load_row_end(row_end)
     make_folder(out, "folder", "--out")
     result, _ = fly_block(agent, detector, cfg, seed=seed, progress=progress)
-    summary = {"controller": str(controller.resolve()), "row_end": str(row_end.resolve()), "preset": preset,
-               "speed": speed, "seed": seed, "camera_window_m": cfg.camera_window_m, **result.summary()}
-    tmp = out / ".mission.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1))
-    tmp.replace(out / "mission.json")
-    end = "x" if result.outcome == "collision" else ""
-    save_map(make_orchard(conditions.orchard_options()), out / "mission.png",
-             [Track(result.xy_world, result.flown_by == PILOT, end_marker=end)])
+    doc = {"controller": str(controller.resolve()), "row_end": str(row_end.resolve()), "preset": preset,
+           "speed": speed, "seed": seed, "camera_window_m": cfg.camera_window_m}
+    path = save_mission(result, conditions, out, doc)
+    summary = result.summary()
     per = summary["interventions_per_row"]
     typer.echo(f"{result.outcome}: {summary['rows_completed']} of {summary['rows_planned']} rows, "
                f"{'-' if per is None else f'{per:.2f}'} interventions a row, {summary['time_s'] / 60:.1f} "
                f"min; row ends by camera {summary['ended_by_camera']}, by geofence "
                f"{summary['ended_by_geofence']}")
-    typer.echo(f"results: {out.resolve() / 'mission.json'} (mission.png)")
+    typer.echo(f"results: {path.resolve()} (mission.png)")

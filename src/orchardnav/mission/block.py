@@ -14,8 +14,10 @@ apart: the drone must not fly into the headland on the policy). A collision ends
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -31,6 +33,7 @@ from orchardnav.sim.config import SimConfig
 from orchardnav.sim.flight import OrchardSim
 from orchardnav.world.conditions import FlightConditions
 from orchardnav.world.generate import make_orchard
+from orchardnav.world.topdown import Track, save_map
 
 AGENT, PILOT, PLANNER = 0, 1, 2
 """Who flew each tick (`BlockResult.flown_by`)."""
@@ -215,6 +218,24 @@ def _fly_turn(sim: OrchardSim, path: np.ndarray, row: RowLeg, pilot: SimulatedPi
             break
     rec.time_s = sim.time - t0
     return rec
+
+
+MISSION_FILE = "mission.json"
+"""``OUT/mission.json``: a flown mission's summary (``OUT/mission.png``: its map)."""
+
+
+def save_mission(result: BlockResult, conditions: FlightConditions, out: Path,
+                 doc: dict[str, Any] | None = None) -> Path:
+    """``OUT/mission.png`` (the block's map with the track, the pilot's stretches red, × at a
+    collision), then ``OUT/mission.json``: ``doc`` and `BlockResult.summary`, written atomically
+    and last, so that it marks a finished mission. Returns the JSON's path."""
+    end = "x" if result.outcome == "collision" else ""
+    save_map(make_orchard(conditions.orchard_options()), out / "mission.png",
+             [Track(result.xy_world, result.flown_by == PILOT, end_marker=end)])
+    tmp = out / f".{MISSION_FILE}.tmp"
+    tmp.write_text(json.dumps({**(doc or {}), **result.summary()}, indent=1))
+    tmp.replace(out / MISSION_FILE)
+    return out / MISSION_FILE
 
 
 def fly_block(agent: Controller, detector: Any, cfg: BlockConfig | None = None, seed: int = 0,

@@ -172,18 +172,17 @@ def pooled_memory(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
 MISSION_DIR = "mission"
 """``W/seed_S/mission/``: the row-end detector and the whole-block mission."""
 MISSION_FILE = "mission.json"
+"""``W/seed_S/mission/mission.json`` (`orchardnav.mission.block.save_mission`)."""
 
 
 def write_mission(workdir: str | Path, profile: ReproduceProfile, seed: int, progress: bool = False) -> Path:
     """``W/seed_S/mission/mission.json``: a row-end detector fitted on the seed's VAE loop, then
     the block of ``profile.mission_preset`` flown by the loop's last policy with the pilot
     watching, once (wall times under ``row-end detector`` and ``block mission``)."""
-    from orchardnav.mission.block import PILOT, BlockConfig, fly_block
+    from orchardnav.mission.block import BlockConfig, fly_block, save_mission
     from orchardnav.mission.plan import PlanConfig
     from orchardnav.models.registry import load_controller
     from orchardnav.models.row_end import load_row_end
-    from orchardnav.world.generate import make_orchard
-    from orchardnav.world.topdown import Track, save_map
 
     here = seed_dir(Path(workdir), seed)
     out = here / MISSION_DIR
@@ -201,11 +200,8 @@ def write_mission(workdir: str | Path, profile: ReproduceProfile, seed: int, pro
     with timed(here, "block mission"):
         result, _ = fly_block(load_controller(run), load_row_end(out / DETECTOR_DIR), cfg, seed=seed,
                               progress=progress)
-    end = "x" if result.outcome == "collision" else ""
-    save_map(make_orchard(conditions.orchard_options()), out / "mission.png",
-             [Track(result.xy_world, result.flown_by == PILOT, end_marker=end)])
-    write_json(path, {"preset": profile.mission_preset, "speed": conditions.speed, **result.summary()})
-    return path
+    return save_mission(result, conditions, out,
+                        {"preset": profile.mission_preset, "speed": conditions.speed})
 
 
 def pooled_mission(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
