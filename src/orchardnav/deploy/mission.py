@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from orchardnav.mission.follow import FollowConfig, PathFollower
-from orchardnav.mission.plan import BlockPlan, exit_path
+from orchardnav.mission.plan import BlockPlan, exit_path, lane_end
 
 ROW, TURN, DONE = "row", "turn", "done"
 """`MissionLegs.phase`."""
@@ -102,12 +102,10 @@ class MissionLegs:
         if self.phase != ROW:
             return False
         here = self.frame.to_block(east_north)
-        past = self._along(here)
-        near = self.cfg.camera_window_m is None or past >= -self.cfg.camera_window_m
-        seen = near and bool(self.detector.update(obs))
-        if not (seen or past >= self.cfg.geofence_m):
+        ended = lane_end(self._along(here), self.detector, obs, self.cfg.camera_window_m, self.cfg.geofence_m)
+        if ended is None:
             return False
-        self.ended_by.append("camera" if seen else "geofence")
+        self.ended_by.append(ended)
         if self.index + 1 >= len(self.plan.rows):
             self.phase = DONE
             return True

@@ -26,7 +26,7 @@ from orchardnav.controller import Controller
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import OBS_IMAGE, OBS_STATE
 from orchardnav.mission.follow import FollowConfig, PathFollower
-from orchardnav.mission.plan import BlockPlan, PlanConfig, RowLeg, exit_path, plan_block
+from orchardnav.mission.plan import BlockPlan, PlanConfig, RowLeg, exit_path, lane_end, plan_block
 from orchardnav.pilot.shared_control import PilotConfig, SimulatedPilot
 from orchardnav.progress import progress_bar
 from orchardnav.sim.config import SimConfig
@@ -161,11 +161,9 @@ def _fly_row(sim: OrchardSim, leg: RowLeg, agent: Controller, detector: Any, pil
     while sim.time - t0 < limit:
         obs = {OBS_IMAGE: sim.render(), OBS_STATE: sim.policy_state()}
         row = sim.row_state()
-        near = cfg.camera_window_m is None or row.progress >= end - cfg.camera_window_m
-        seen = near and detector.update(obs)
-        if seen or row.progress >= end + cfg.geofence_m:
-            rec.outcome, rec.ended_by = "complete", "camera" if seen else "geofence"
-            rec.end_before_m = end - row.progress
+        ended = lane_end(row.progress - end, detector, obs, cfg.camera_window_m, cfg.geofence_m)
+        if ended is not None:
+            rec.outcome, rec.ended_by, rec.end_before_m = "complete", ended, end - row.progress
             break
         command = float(np.clip(agent.select_action(obs), -1.0, 1.0))  # every tick, as in `fly`
         if pilot is not None:

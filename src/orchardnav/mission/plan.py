@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -111,6 +112,16 @@ def exit_path(turn: np.ndarray, here: np.ndarray, row: RowLeg, clear_m: float = 
     if row.direction * (here[0] - out_x) >= 0:  # already out of the row
         return np.vstack([here, rest])
     return np.vstack([here, [out_x, here[1]], rest])
+
+
+def lane_end(past_m: float, detector: Any, obs: Any, window_m: float | None, geofence_m: float) -> str | None:
+    """How a lane ends on this frame, ``past_m`` past its last trunk by the plan (< 0: before
+    it): ``camera`` when the detector's flag is up (it watches only within ``window_m`` of the
+    trunk; None: always), ``geofence`` at ``geofence_m`` past it, else None (the lane goes on)."""
+    near = window_m is None or past_m >= -window_m
+    if near and detector.update(obs):
+        return "camera"
+    return "geofence" if past_m >= geofence_m else None
 
 
 def plan_block(spec: OrchardSpec, cfg: PlanConfig | None = None) -> BlockPlan:
