@@ -143,6 +143,9 @@ def test_every_loop_starts_from_the_same_demonstrations(tiny_report) -> None:
     memory = load_controller(here / "vae-memory" / f"iter_{profile.loop.iterations}" / "policy")
     assert memory.cfg.policy.history == profile.memory
     assert memory.cfg.policy.history_stride == profile.memory_stride
+    # the memory loop reads the VAE loop's encoder: one fit of the same demonstrations
+    vae = "iter_0/vae/model.safetensors"
+    assert (here / "vae-memory" / vae).read_bytes() == (here / "vae" / vae).read_bytes()
     order = json.loads((here / ORDER_FILE).read_text())["order"]
     assert len(order) == profile.loop.iterations + 1
     assert all(sorted(turn) == sorted(profile.trained) for turn in order)
@@ -317,3 +320,24 @@ def test_the_command_reports_a_finished_workdir(tiny_report, capsys) -> None:
     assert run(args) == 0
     out = capsys.readouterr().out
     assert "intervention rate, VAE controller" in out and "report.md" in out
+
+
+def test_a_vae_is_shared_only_from_a_finished_iteration(tmp_path) -> None:
+    from orchardnav.report.run import share_vae
+
+    src, dst = tmp_path / "vae", tmp_path / "memory"
+    (src / "iter_0" / "vae").mkdir(parents=True)
+    (src / "iter_0" / "vae" / "model.safetensors").write_bytes(b"weights")
+    with pytest.raises(OrchardNavError, match="no fitted iteration-0 VAE"):
+        share_vae(src, dst)
+    assert not dst.exists()
+    (src / "iter_0" / "fit.json").write_text("{}")
+    (src / "iter_0" / "vae" / ".writer.lock").write_text("1")
+    cut = dst / "iter_0" / "vae"
+    cut.mkdir(parents=True)
+    (cut / "config.yaml").write_text("a fit cut before its first checkpoint")
+    share_vae(src, dst)
+    assert sorted(p.name for p in cut.iterdir()) == ["model.safetensors"]
+    (cut / "model.safetensors").write_bytes(b"its own")
+    share_vae(src, dst)  # a VAE already there is left alone
+    assert (cut / "model.safetensors").read_bytes() == b"its own"

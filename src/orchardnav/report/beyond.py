@@ -44,6 +44,7 @@ from orchardnav.report.run import (
     read_json,
     seed_dir,
     share_demonstrations,
+    share_vae,
     timed,
 )
 
@@ -116,9 +117,10 @@ def memory_loop_profile(profile: ReproduceProfile, seed: int):
 
 def write_memory(workdir: str | Path, profile: ReproduceProfile, seed: int, workers: Workers = None,
                  progress: bool = False) -> Path | None:
-    """``W/seed_S/gaps/gaps.json``: the memory policy's loop (from the seed's demonstrations),
-    then it and the VAE loop's last policy on the same flights with gaps, once (wall times under
-    ``memory loop`` and ``gap flights``); None when the profile has no memory (``memory`` 1)."""
+    """``W/seed_S/gaps/gaps.json``: the memory policy's loop (from the seed's demonstrations and
+    the VAE loop's iteration-0 VAE: the two loops differ in their policies only), then it and the
+    VAE loop's last policy on the same flights with gaps, once (wall times under ``memory loop``
+    and ``gap flights``); None when the profile has no memory (``memory`` 1)."""
     if profile.memory < 2:
         return None
     here = seed_dir(Path(workdir), seed)
@@ -129,6 +131,7 @@ def write_memory(workdir: str | Path, profile: ReproduceProfile, seed: int, work
     with timed(here, "memory loop"):
         share_demonstrations(here / DEMOS_DIR, here / MEMORY_LOOP, loop,
                              [s.key for s in flight_specs(loop, 0, None)])
+        share_vae(here / "vae", here / MEMORY_LOOP)
         run_dagger(here / MEMORY_LOOP, loop, workers, progress)
     runs = {"vae": controller_runs(Path(workdir), profile, seed)["vae"],
             MEMORY_LOOP: iteration_dir(here / MEMORY_LOOP, profile.loop.iterations) / "policy"}

@@ -17,8 +17,8 @@ Per seed ``S`` (``W/seed_S/``):
    watching (`report.reference`), after ``done.json``, so a seed finished before it existed
    gets it on a rerun; then, likewise, beyond the paper (`report.beyond`): ``monitor/``, a risk
    monitor fitted to the VAE loop's policies and judged on its flights, and ``vae-memory/`` with
-   ``gaps/``, the VAE loop with a memory policy and both loops' policies in rows with gaps, and
-   ``mission/``, a row-end detector and a whole block flown with it.
+   ``gaps/``, the VAE loop with a memory policy (from the VAE loop's iteration-0 VAE) and both
+   loops' policies in rows with gaps, and ``mission/``, a row-end detector and a whole block flown with it.
 
 ``timings.json`` holds the wall-clock seconds each step took (summed over reruns).
 
@@ -50,13 +50,14 @@ from orchardnav.eval.rollout import RolloutConfig, run_flights
 from orchardnav.imitation.loop import check_workdir, holds_profile, run_dagger, write_json
 from orchardnav.imitation.plan import flight_specs, iteration_dir
 from orchardnav.imitation.steps import DATASET_DIR, rollout_config
-from orchardnav.lock import FolderLock
+from orchardnav.lock import LOCK_NAME, FolderLock
 from orchardnav.models.keras_dronet import WEIGHTS_ENV
 from orchardnav.models.registry import load_controller
 from orchardnav.paths import make_folder
 from orchardnav.report.figures import prediction_histogram
 from orchardnav.report.plan import section_specs, sections
 from orchardnav.report.profile import PRETRAINED, ReproduceProfile
+from orchardnav.train.common import RESUME_FILE, WEIGHTS_FILE
 from orchardnav.train.dronet import PretrainedDroNetTrainConfig
 from orchardnav.train.registry import train_baseline
 
@@ -238,6 +239,25 @@ def share_demonstrations(demos: Path, loop_dir: Path, loop, keys: list[str]) -> 
         _link_or_copy(demos / "flights" / f"{key}.npz", dst / "flights" / f"{key}.npz")
         _link_or_copy(demos / "flights" / f"{key}.json", dst / "flights" / f".{key}.json.tmp")
         os.replace(dst / "flights" / f".{key}.json.tmp", dst / "flights" / f"{key}.json")  # last
+
+
+def share_vae(src_loop: Path, dst_loop: Path) -> None:
+    """Seed a VAE loop's ``iter_0/vae/`` with another loop's fitted iteration-0 VAE (the same
+    demonstrations and the same VAE config: the same fit, done once), so that its iteration 0
+    trains only the policy and the two loops' policies read one encoder. A copy, not links: the
+    loop resumes the run, and that rewrites some of its files. A VAE already there is left alone."""
+    src, dst = iteration_dir(src_loop, 0) / "vae", iteration_dir(dst_loop, 0) / "vae"
+    if (dst / RESUME_FILE).is_file() or (dst / WEIGHTS_FILE).is_file():
+        return
+    if not ((iteration_dir(src_loop, 0) / "fit.json").is_file() and (src / WEIGHTS_FILE).is_file()):
+        raise OrchardNavError(f"{src}: no fitted iteration-0 VAE to share (its loop's iteration 0 "
+                              f"is unfinished)")
+    tmp = dst.with_name(f".{dst.name}.tmp")
+    for old in (tmp, dst):
+        if old.exists():
+            shutil.rmtree(old)  # a copy or a fit cut before its first checkpoint
+    shutil.copytree(src, tmp, ignore=shutil.ignore_patterns(LOCK_NAME))
+    os.replace(tmp, dst)
 
 
 def _link_or_copy(src: str | Path, dst: str | Path) -> None:
