@@ -35,6 +35,7 @@ from orchardnav.imitation.monitor import REPORT_FILE, monitor_loop
 from orchardnav.imitation.plan import flight_specs, iteration_dir
 from orchardnav.imitation.profile import with_memory
 from orchardnav.imitation.row_end import DETECTOR_DIR, fit_row_end
+from orchardnav.mission.block import MISSION_FILE
 from orchardnav.models.monitor import SCORES
 from orchardnav.report.profile import ReproduceProfile
 from orchardnav.report.run import (
@@ -174,8 +175,6 @@ def pooled_memory(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
 
 MISSION_DIR = "mission"
 """``W/seed_S/mission/``: the row-end detector and the whole-block mission."""
-MISSION_FILE = "mission.json"
-"""``W/seed_S/mission/mission.json`` (`orchardnav.mission.block.save_mission`)."""
 
 
 def write_mission(workdir: str | Path, profile: ReproduceProfile, seed: int, progress: bool = False) -> Path:
