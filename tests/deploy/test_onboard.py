@@ -317,7 +317,7 @@ def test_a_mission_over_mavlink_flies_a_lane_turns_by_position_setpoints_and_fli
     v = served.vehicle
     try:
         proc = served.fly(straight, "--arm", "--mission", str(tmp_path / "block.json"), "--row-end",
-                          str(tmp_path / "detector"), "--lanes", "1,2", "--max-time", "150")
+                          str(tmp_path / "detector"), "--lanes", "1,2", "--speed", "1.0", "--max-time", "150")
         out, _ = proc.communicate(timeout=180)
     finally:
         if proc.poll() is None:

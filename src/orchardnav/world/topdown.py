@@ -121,7 +121,7 @@ def draw_map(
     if tracks:
         ax.legend(handles=handles, loc="upper right", fontsize=8)
     ax.set_title(
-        f"{spec.preset} orchard, {spec.season}, {spec.time_of_day}, {spec.weather} (seed {spec.seed})"
+        f"{spec.preset} orchard, {spec.season}, {spec.time_of_day}, {spec.weather} (orchard seed {spec.seed})"
     )
     return fig
 
