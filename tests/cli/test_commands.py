@@ -232,7 +232,7 @@ def test_eval_gaps_flies_each_controller_on_the_same_gap_flights(tiny_workdir, t
     doc = json.loads((tmp_path / "g" / "gaps.json").read_text())
     assert doc["missing_rate"] == 0.25 and set(doc["arms"]) == {"a", "b"}
     assert doc["arms"]["a"] == doc["arms"]["b"]  # the same controller on the same flights
-    assert doc["paired"]["b"]["values"] == [0.0]
+    assert all(d["values"] == [0.0] and d["ttest"]["p"] is None for d in doc["paired"]["b"].values())
     res = _cli("eval", "gaps", "--controllers", f"a={run},a={run}", "--out", str(tmp_path / "h"))
     assert res.returncode == 2 and "distinct NAME=RUN_FOLDER" in res.stderr, res.stderr
 

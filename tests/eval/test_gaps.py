@@ -7,7 +7,7 @@ import pytest
 
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.failures import flight_orchard, missing_tree_slots
-from orchardnav.eval.gaps import gap_arm, gap_check, gap_exposure, gap_specs
+from orchardnav.eval.gaps import gap_arm, gap_check, gap_exposure, gap_specs, paired_arms
 from orchardnav.eval.rollout import FlightResult, FlightSpec, RolloutConfig
 from orchardnav.sim.config import SimConfig
 from orchardnav.world.conditions import FlightConditions
@@ -48,6 +48,22 @@ def test_the_ticks_at_a_gap_and_the_failures_there_are_counted():
     w = arm["watched"]
     assert w["failures"] == 2 and w["failures_at_gap"] == 1 and w["gap_failure_share"] == 0.5
     assert w["gap_tick_share"] == pytest.approx(0.5)
+    assert w["failures_by_flight"] == [2] and w["gap_failures_by_flight"] == [1]
+
+
+def test_two_arms_are_paired_flight_by_flight():
+    def arm(distances, failures, at_gap):
+        return {"alone": {"distance_m": {"values": distances}},
+                "watched": {"failures_by_flight": failures, "gap_failures_by_flight": at_gap}}
+
+    ref = arm([20.0, 10.0, 15.0], [3, 1, 2], [2, 0, 1])
+    d = paired_arms(arm([21.0, 12.0, 15.0], [1, 1, 0], [0, 0, 1]), ref)
+    assert d["alone_distance_m"]["values"] == [1.0, 2.0, 0.0]
+    assert d["watched_failures"]["values"] == [-2.0, 0.0, -2.0]
+    assert d["watched_gap_failures"]["mean"] == pytest.approx(-2 / 3)
+    assert d["watched_failures"]["ttest"]["dof"] == 2.0 and d["watched_failures"]["ttest"]["p"] is not None
+    with pytest.raises(ValueError):  # not the same flights
+        paired_arms(arm([1.0], [0], [0]), ref)
 
 
 def test_every_controller_meets_the_same_flights():

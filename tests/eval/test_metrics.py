@@ -12,6 +12,7 @@ from orchardnav.eval.metrics import (
     flight_metrics,
     flights_needed,
     histogram_intersection,
+    paired_ttest,
     pooled_metrics,
     sample_summary,
     student_ttest,
@@ -99,6 +100,20 @@ def test_student_ttest_matches_scipy_and_pools_the_variances():
     assert abs(r["dof"] - w["dof"]) > 1.0
     with pytest.raises(ValueError, match="≥ 2"):
         student_ttest([0.1, 0.2], [0.3])
+
+
+def test_the_paired_ttest_is_scipys_on_the_same_flights_and_refuses_no_spread():
+    from scipy import stats
+
+    rng = np.random.default_rng(2)
+    a = rng.normal(5.0, 2.0, 12)
+    b = a + rng.normal(-0.8, 0.5, 12)  # the same flights, b a little lower: paired it is clear
+    r = paired_ttest(b - a)
+    ref = stats.ttest_rel(b, a)
+    assert r["t"] == pytest.approx(ref.statistic) and r["p"] == pytest.approx(ref.pvalue)
+    assert r["dof"] == 11.0 and r["p"] < welch_ttest(b, a)["p"]  # pairing takes the flights' spread out
+    assert paired_ttest([1.0, 1.0, 1.0]) == {"t": None, "p": None, "dof": 2.0}
+    assert paired_ttest([0.5])["p"] is None and paired_ttest([])["dof"] == 0.0
 
 
 def test_student_and_welch_agree_on_equal_sizes_and_variances():

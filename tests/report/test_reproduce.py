@@ -115,7 +115,10 @@ def test_report_json_has_every_section(tiny_report) -> None:
     assert {"memory loop", "gap flights"} <= set(times)
     assert set(memory["arms"]) == {"vae", "vae-memory"} and memory["flights"] == 2  # rows 1 and 6
     assert memory["missing_rate"] == profile.gap_missing_rate
-    assert memory["paired_alone_distance_m"]["n"] == 2
+    assert {k: memory["paired"][k]["n"] for k in memory["paired"]} == dict.fromkeys(
+        ("alone_distance_m", "watched_failures", "watched_gap_failures"), 2)
+    assert memory["seed_differences"]["failures_per_100m"]["n"] == 1  # one seed: nothing to test
+    assert memory["seed_differences"]["failures_per_100m"]["ttest"]["p"] is None
     for arm in memory["arms"].values():
         assert arm["alone_distance_m"]["n"] == 2 and 0.0 <= arm["gap_tick_share"]["mean"] <= 1.0
     mission = saved["beyond"]["mission"]  # a row-end detector, and a block of two lanes flown with it
@@ -168,6 +171,21 @@ def test_a_seed_finished_before_its_reference_gets_it_on_a_rerun(tiny_report) ->
     again = run_reproduce(workdir, profile, seeds=1, workers=1, progress=False)
     assert json.loads(path.read_text()) == kept  # flown again, the same seed: the same flights
     assert again["reference"] == doc["reference"]
+    assert {p: p.stat().st_mtime_ns for p in workdir.rglob("flights/*.json")} == flights
+
+
+def test_an_older_gap_report_is_written_again_from_its_flights(tiny_report) -> None:
+    workdir, profile, doc = tiny_report
+    path = seed_dir(workdir, 0) / "gaps" / "gaps.json"
+    kept = json.loads(path.read_text())
+    old = json.loads(path.read_text())
+    for arm in old["arms"].values():
+        del arm["watched"]["failures_by_flight"], arm["watched"]["gap_failures_by_flight"]
+    path.write_text(json.dumps(old))
+    flights = {p: p.stat().st_mtime_ns for p in workdir.rglob("flights/*.json")}
+    again = run_reproduce(workdir, profile, seeds=1, workers=1, progress=False)
+    assert json.loads(path.read_text()) == kept
+    assert again["beyond"]["memory"] == doc["beyond"]["memory"]
     assert {p: p.stat().st_mtime_ns for p in workdir.rglob("flights/*.json")} == flights
 
 

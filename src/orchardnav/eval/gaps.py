@@ -27,7 +27,7 @@ from orchardnav.eval.failures import (
     flight_orchard,
     missing_tree_slots,
 )
-from orchardnav.eval.metrics import alone_metrics, sample_summary
+from orchardnav.eval.metrics import alone_metrics, paired_ttest, sample_summary
 from orchardnav.eval.rollout import FlightResult, FlightSpec, RolloutConfig, run_flights
 from orchardnav.world.conditions import FlightConditions
 
@@ -62,8 +62,10 @@ def gap_exposure(result: FlightResult, near_m: float = NEAR_MISSING_TREE_M) -> f
 def gap_arm(alone: Sequence[FlightResult], watched: Sequence[FlightResult]) -> dict[str, Any]:
     """One controller's gap flights: ``alone`` (`alone_metrics`, the distances' `sample_summary`,
     collisions at a gap) and ``watched`` (`failure_summary`'s counts, failures at a gap per
-    100 m, their share of all failures and, against it, the share of the ticks at a gap)."""
+    100 m, their share of all failures and, against it, the share of the ticks at a gap; each
+    flight's failures and failures at a gap, in flight order)."""
     solo = alone_metrics([r.metrics for r in alone])
+    causes = [failure_causes(r) for r in watched]
     at_gap = sum(c["near_missing_tree"] for r in alone for c in failure_causes(r) if c["collision"])
     seen = failure_summary(watched)
     distance = float(seen["distance_m"])
@@ -77,8 +79,27 @@ def gap_arm(alone: Sequence[FlightResult], watched: Sequence[FlightResult]) -> d
                     "gap_failures_per_100m": 100.0 * gaps / distance if distance > 0 else None,
                     "gap_failure_share": gaps / seen["failures"] if seen["failures"] else None,
                     "gap_tick_share": float(np.mean([gap_exposure(r) for r in watched])) if watched else None,
-                    "collisions": seen["collisions"]},
+                    "collisions": seen["collisions"],
+                    "failures_by_flight": [len(c) for c in causes],
+                    "gap_failures_by_flight": [sum(bool(f["near_missing_tree"]) for f in c) for c in causes]},
     }
+
+
+def paired_arms(arm: dict[str, Any], reference: dict[str, Any]) -> dict[str, Any]:
+    """`gap_arm` ``arm`` less ``reference`` flight by flight, on the same flights: the alone
+    distance before a failure (m) and, watched, the failures and the failures at a gap per
+    flight, each a `sample_summary` with its `paired_ttest`."""
+    def flights(a: dict[str, Any]) -> dict[str, list[float]]:
+        return {"alone_distance_m": a["alone"]["distance_m"]["values"],
+                "watched_failures": a["watched"]["failures_by_flight"],
+                "watched_gap_failures": a["watched"]["gap_failures_by_flight"]}
+
+    pairs = {k: (v, flights(reference)[k]) for k, v in flights(arm).items()}
+    out = {}
+    for key, (a, b) in pairs.items():
+        d = [float(x) - float(y) for x, y in zip(a, b, strict=True)]
+        out[key] = {**sample_summary(d), "ttest": paired_ttest(d)}
+    return out
 
 
 def gap_check(controllers: Mapping[str, str | Path], out: str | Path,
@@ -100,7 +121,7 @@ def gap_check(controllers: Mapping[str, str | Path], out: str | Path,
 
     Returns:
         The report written to ``OUT/gaps.json``: ``arms`` (name → `gap_arm`), ``paired``
-        (name → `sample_summary` of its alone distance less the reference's, flight by flight, m).
+        (name → `paired_arms` against the reference).
     """
     if not controllers:
         raise OrchardNavError("eval gaps: name one or more controllers")
@@ -119,10 +140,7 @@ def gap_check(controllers: Mapping[str, str | Path], out: str | Path,
                                            desc=f"gaps: {name}, {arm}")
     arms = {name: gap_arm(f["alone"], f["watched"]) for name, f in flown.items()}
     reference = next(iter(controllers))
-    ref = arms[reference]["alone"]["distance_m"]["values"]
-    paired = {name: sample_summary([a - b for a, b in zip(arms[name]["alone"]["distance_m"]["values"], ref,
-                                                          strict=True)])
-              for name in controllers if name != reference}
+    paired = {name: paired_arms(arms[name], arms[reference]) for name in controllers if name != reference}
     report = {"controllers": {n: str(Path(r).resolve()) for n, r in controllers.items()},
               "reference": reference, "missing_rate": conditions.missing_rate, "rows": [int(r) for r in rows],
               "flights_per_row": flights_per_row, "seed": seed, "arms": arms, "paired": paired}

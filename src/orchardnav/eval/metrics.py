@@ -198,6 +198,19 @@ def student_ttest(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
     return {"t": float(res.statistic), "p": float(res.pvalue), "dof": float(len(a) + len(b) - 2)}
 
 
+def paired_ttest(differences: Sequence[float]) -> dict[str, float | None]:
+    """Paired t-test, two-sided, of per-flight differences (one controller less another on the
+    same flights) against 0: t, p and degrees of freedom; t and p are None with fewer than two
+    differences or when they are all equal (no spread to test against)."""
+    from scipy import stats
+
+    d = np.asarray(differences, dtype=np.float64).reshape(-1)
+    if len(d) < 2 or float(d.std(ddof=1)) == 0.0:
+        return {"t": None, "p": None, "dof": float(max(len(d) - 1, 0))}
+    res = stats.ttest_1samp(d, 0.0)
+    return {"t": float(res.statistic), "p": float(res.pvalue), "dof": float(len(d) - 1)}
+
+
 def sample_summary(values: Sequence[float]) -> dict[str, Any]:
     """Mean, spread and the 95 % confidence interval of the mean of per-flight values (JSON-ready).
 

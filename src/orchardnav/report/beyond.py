@@ -28,7 +28,7 @@ import numpy as np
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval import gaps
 from orchardnav.eval.backend import Workers
-from orchardnav.eval.metrics import sample_summary
+from orchardnav.eval.metrics import paired_ttest, sample_summary
 from orchardnav.eval.rollout import RolloutConfig
 from orchardnav.imitation.loop import run_dagger, write_json
 from orchardnav.imitation.monitor import REPORT_FILE, monitor_loop
@@ -121,12 +121,13 @@ def write_memory(workdir: str | Path, profile: ReproduceProfile, seed: int, work
     """``W/seed_S/gaps/gaps.json``: the memory policy's loop (from the seed's demonstrations and
     the VAE loop's iteration-0 VAE: the two loops differ in their policies only), then it and the
     VAE loop's last policy on the same flights with gaps, once (wall times under ``memory loop``
-    and ``gap flights``); None when the profile has no memory (``memory`` 1)."""
+    and ``gap flights``); None when the profile has no memory (``memory`` 1). A report without
+    the watched flights' per-flight counts is written again from its flights, none flown again."""
     if profile.memory < 2:
         return None
     here = seed_dir(Path(workdir), seed)
     path = here / GAPS_DIR / gaps.REPORT_FILE
-    if path.is_file():
+    if path.is_file() and all("failures_by_flight" in a["watched"] for a in read_json(path)["arms"].values()):
         return path
     loop = memory_loop_profile(profile, seed)
     with timed(here, "memory loop"):
@@ -149,8 +150,11 @@ def pooled_memory(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
     """The seeds' gap flights: per controller, `sample_summary` over every seed's flights of the
     alone distance before a failure (m), and over the seeds of the watched failures per 100 m,
     the failures at a gap per 100 m, their share of the failures and the share of ticks at a
-    gap; the memory policy's paired alone distance less the VAE's, over every flight. None
-    unless every seed has a report."""
+    gap. Then the memory policy less the VAE's: ``paired`` flight by flight over every seed's
+    flights (`eval.gaps.paired_arms`; None where a seed's report predates the watched flights'
+    per-flight counts), and ``seed_differences``, seed by seed, of the watched failures and
+    failures at a gap per 100 m (`sample_summary` and `paired_ttest` over the seeds: the
+    policies' own spread). None unless every seed has a report."""
     paths = [seed_dir(workdir, s) / GAPS_DIR / gaps.REPORT_FILE for s in seeds]
     if not paths or not all(p.is_file() for p in paths):
         return None
@@ -166,11 +170,30 @@ def pooled_memory(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
             **{f"watched_{k}": sum(w[k] for w in watched) for k in ("failures", "failures_at_gap")},
             **{k: sample_summary([float(w[k]) for w in watched if w[k] is not None]) for k in WATCHED_RATES},
         }
-    paired = sample_summary([v for d in docs for v in d["paired"][MEMORY_LOOP]["values"]])
+    pooled = {name: _pooled_arm([d["arms"][name] for d in docs]) for name in GAP_ARMS}
+    paired = (gaps.paired_arms(pooled[MEMORY_LOOP], pooled["vae"])
+              if all(a is not None for a in pooled.values()) else None)
+    differences = {}
+    for k in ("failures_per_100m", "gap_failures_per_100m"):
+        per_seed = [(d["arms"][MEMORY_LOOP]["watched"][k], d["arms"]["vae"]["watched"][k]) for d in docs]
+        diff = [a - b for a, b in per_seed if a is not None and b is not None]
+        differences[k] = {**sample_summary(diff), "ttest": paired_ttest(diff)}
     first = docs[0]
-    return {"arms": arms, "paired_alone_distance_m": paired, "missing_rate": first["missing_rate"],
-            "rows": first["rows"], "flights_per_row": first["flights_per_row"],
+    return {"arms": arms, "paired": paired, "seed_differences": differences,
+            "missing_rate": first["missing_rate"], "rows": first["rows"],
+            "flights_per_row": first["flights_per_row"],
             "flights": sum(d["arms"]["vae"]["alone"]["flights"] for d in docs)}
+
+
+def _pooled_arm(arms: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The seeds' `eval.gaps.gap_arm` of one controller as one, their per-flight lists end to
+    end (what `eval.gaps.paired_arms` reads); None when one lacks the watched flights' counts."""
+    if not all("failures_by_flight" in a["watched"] for a in arms):
+        return None
+    distances = [v for a in arms for v in a["alone"]["distance_m"]["values"]]
+    return {"alone": {"distance_m": {"values": distances}},
+            "watched": {k: [v for a in arms for v in a["watched"][k]]
+                        for k in ("failures_by_flight", "gap_failures_by_flight")}}
 
 
 MISSION_DIR = "mission"

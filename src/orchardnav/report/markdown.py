@@ -330,10 +330,22 @@ def _memory(memory: dict[str, Any] | None) -> list[str]:
     out += _table(["controller", "alone: m before a failure", "alone: collisions at a gap",
                    "watched: failures per 100 m", "at a gap per 100 m", "share at a gap", "ticks at a gap"],
                   rows)
-    d = memory["paired_alone_distance_m"]
-    out += ["", f"Alone, the memory policy flew {_cell(d, _m)} m further than the memoryless one, flight "
-                f"by flight."]
+    rows = [[what, _cell(d, fmt), _p(d["ttest"]["p"])] for what, d, fmt in (
+        *(((what, memory["paired"][k], fmt) for what, k, fmt in MEMORY_PAIRS) if memory["paired"] else ()),
+        *((what, memory["seed_differences"][k], _ms) for what, k in MEMORY_SEED_DIFFERENCES))]
+    out += ["", "The memory policy less the memoryless one, flight by flight on the same flights and seed by "
+                "seed (paired t-test, two-sided):", ""]
+    out += _table(["difference", "mean (95 % CI)", "p"], rows)
     return out
+
+
+MEMORY_PAIRS = (("alone: m before a failure, per flight", "alone_distance_m", _m),
+                ("watched: failures per flight", "watched_failures", _ms),
+                ("watched: failures at a gap per flight", "watched_gap_failures", _ms))
+"""``beyond.memory.paired``'s rows in the report: label, key, number format."""
+MEMORY_SEED_DIFFERENCES = (("watched: failures per 100 m, per seed", "failures_per_100m"),
+                           ("watched: failures at a gap per 100 m, per seed", "gap_failures_per_100m"))
+"""``beyond.memory.seed_differences``' rows in the report: label, key."""
 
 
 def _mission(mission: dict[str, Any] | None) -> list[str]:
