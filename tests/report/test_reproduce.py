@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import time
 from pathlib import Path
 
 import pytest
@@ -23,7 +24,7 @@ from orchardnav.report.profile import (
     tiny_reproduce,
 )
 from orchardnav.report.reference import REFERENCE_FILE
-from orchardnav.report.run import DEMOS_DIR, ORDER_FILE, run_reproduce, seed_dir
+from orchardnav.report.run import DEMOS_DIR, ORDER_FILE, TIMINGS_FILE, run_reproduce, seed_dir, timed
 
 WEIGHTS = Path(
     os.environ.get(
@@ -359,3 +360,13 @@ def test_a_vae_is_shared_only_from_a_finished_iteration(tmp_path) -> None:
     (cut / "model.safetensors").write_bytes(b"its own")
     share_vae(src, dst)  # a VAE already there is left alone
     assert (cut / "model.safetensors").read_bytes() == b"its own"
+
+
+def test_an_interrupted_step_keeps_its_time_and_a_resumed_one_adds_up(tmp_path) -> None:
+    with pytest.raises(KeyboardInterrupt), timed(tmp_path, "memory loop"):
+        time.sleep(0.3)
+        raise KeyboardInterrupt
+    first = json.loads((tmp_path / TIMINGS_FILE).read_text())["memory loop"]
+    with timed(tmp_path, "memory loop"):
+        time.sleep(0.3)
+    assert first >= 0.3 and json.loads((tmp_path / TIMINGS_FILE).read_text())["memory loop"] >= first + 0.2

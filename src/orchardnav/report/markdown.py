@@ -23,7 +23,8 @@ def _ms(v: float | None) -> str:
 
 
 def _p(v: float | None) -> str:
-    return "-" if v is None else f"{v:.4f}"
+    """A p-value to four places, as the paper gives them; one below that as ``< 0.0001``."""
+    return "-" if v is None else "< 0.0001" if v < 5e-5 else f"{v:.4f}"
 
 
 def _ci(s: dict[str, Any], fmt) -> str:

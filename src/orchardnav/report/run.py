@@ -212,12 +212,21 @@ def run_seed(workdir: Path, profile: ReproduceProfile, seed: int, workers: Worke
 
 @contextmanager
 def timed(here: Path, step: str) -> Iterator[None]:
-    """Add the wall-clock seconds of the block to ``step`` in ``here/timings.json``."""
+    """Add the wall-clock seconds of the block to ``step`` in ``here/timings.json``, an
+    interrupted block's too (Ctrl-C, an error: a resumed step adds up); a killed process's
+    seconds are lost."""
     start = time.perf_counter()
-    yield
+    try:
+        yield
+    finally:
+        if here.is_dir():
+            _add_time(here, step, time.perf_counter() - start)
+
+
+def _add_time(here: Path, step: str, seconds: float) -> None:
     path = here / TIMINGS_FILE
     timings = json.loads(path.read_text()) if path.is_file() else {}
-    timings[step] = round(timings.get(step, 0.0) + time.perf_counter() - start, 1)
+    timings[step] = round(timings.get(step, 0.0) + seconds, 1)
     write_json(path, timings)
 
 
