@@ -1,9 +1,9 @@
-"""`report.markdown`: the beyond-the-paper memory section from a pooled ``beyond.memory``."""
+"""`report.markdown`: the beyond-the-paper sections from a pooled ``beyond``."""
 
 from __future__ import annotations
 
 from orchardnav.eval.metrics import paired_ttest, sample_summary
-from orchardnav.report.markdown import _memory, _p
+from orchardnav.report.markdown import _memory, _mission, _p
 
 
 def _tested(values: list[float]) -> dict:
@@ -37,3 +37,16 @@ def test_an_older_pool_without_per_flight_counts_tables_the_seeds_alone():
     text = "\n".join(_memory(_memory_doc(paired=False)))
     assert "per flight" not in text and "failures per 100 m, per seed" in text
     assert _memory(None) == [] and _p(0.02223) == "0.0222" and _p(None) == "-"
+
+
+def test_the_mission_section_puts_each_unit_after_its_mean():
+    mission = {"row_end_auc": sample_summary([0.96, 0.98]), "row_end_flag_m": sample_summary([3.0, 3.5]),
+               "preset": "walnut", "speed": 0.6, "rows_completed": [4, 6], "rows_planned": [8, 8],
+               "outcomes": ["collision", "mission complete"],
+               "interventions_per_row": sample_summary([7.0, 5.0]),
+               "time_min": sample_summary([17.8, 27.5]), "ended_by_camera": 9, "ended_by_geofence": 1,
+               "end_before_m": sample_summary([9.7, 3.5])}
+    text = "\n".join(_mission(mission))
+    assert "its flag rises 3.2 m (" in text and "), n = 2 before the row's last tree" in text
+    assert "4 of 8 (collision), 6 of 8 (mission complete)" in text and "22.6 min (" in text
+    assert "the GPS geofence 1; control passed 6.6 m (" in text and _mission(None) == []

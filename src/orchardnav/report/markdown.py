@@ -32,9 +32,9 @@ def _ci(s: dict[str, Any], fmt) -> str:
     return "-" if not ci else f"{fmt(ci[0])} – {fmt(ci[1])}"
 
 
-def _cell(s: dict[str, Any], fmt) -> str:
-    """A `sample_summary` as ``mean (CI), n = N``."""
-    return f"{fmt(s['mean'])} ({_ci(s, fmt)}), n = {s['n']}"
+def _cell(s: dict[str, Any], fmt, unit: str = "") -> str:
+    """A `sample_summary` as ``mean (CI), n = N``, the mean followed by ``unit`` (`` m``)."""
+    return f"{fmt(s['mean'])}{unit} ({_ci(s, fmt)}), n = {s['n']}"
 
 
 def _table(head: list[str], rows: list[list[str]]) -> list[str]:
@@ -355,17 +355,18 @@ def _mission(mission: dict[str, Any] | None) -> list[str]:
         return []
     rows = [f"{c} of {p} ({o})" for c, p, o in
             zip(mission["rows_completed"], mission["rows_planned"], mission["outcomes"], strict=True)]
+    m = {k: _cell(mission[k], _m, unit) for k, unit in
+         (("row_end_flag_m", " m"), ("time_min", " min"), ("end_before_m", " m"))}
     return ["", "## Beyond the paper: a whole block, row end to row end", "",
             f"A row-end detector (the VAE loop's encoder and a small head, fitted on half of the loop's "
             f"flights) reaches a held-out AUC of {_cell(mission['row_end_auc'], _p)}; its flag rises "
-            f"{_cell(mission['row_end_flag_m'], _m)} m before the row's last tree on the held-out flights. "
+            f"{m['row_end_flag_m']} before the row's last tree on the held-out flights. "
             f"With it, the VAE loop's last policy flew the {mission['preset']} block at "
             f"{mission['speed']:g} m/s, the pilot watching in the lanes and a planned half-circle turn "
             f"between them. Rows completed per seed: {', '.join(rows)}; interventions per row "
-            f"{_cell(mission['interventions_per_row'], _ms)}; {_cell(mission['time_min'], _m)} min a "
-            f"mission. The camera ended {mission['ended_by_camera']} rows, the GPS geofence "
-            f"{mission['ended_by_geofence']}; control passed {_cell(mission['end_before_m'], _m)} m before "
-            f"each row's last tree."]
+            f"{_cell(mission['interventions_per_row'], _ms)}; {m['time_min']} a mission. The camera ended "
+            f"{mission['ended_by_camera']} rows, the GPS geofence {mission['ended_by_geofence']}; control "
+            f"passed {m['end_before_m']} before each row's last tree."]
 
 
 def _spread(e: dict[str, Any] | None, fmt) -> str:
