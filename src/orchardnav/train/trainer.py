@@ -323,9 +323,7 @@ class Trainer:
         if not params:
             raise ValueError("the task has no trainable parameters")
         self.ddp: DistributedDataParallel | None = None
-        if self.dist:  # same weights on every rank (it broadcasts rank 0's), gradients averaged
-            self.ddp = DistributedDataParallel(
-                task.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+        """Data-parallel, the model's DDP wrapper while `fit` runs."""
         self.optimizer = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.scaler = torch.amp.GradScaler(
             "cuda", enabled=self.amp_dtype == torch.float16
@@ -518,6 +516,9 @@ class Trainer:
                 stacklevel=2,
             )
         cfg = self.cfg
+        if self.dist:  # same weights on every rank (it broadcasts rank 0's), gradients averaged
+            self.ddp = DistributedDataParallel(
+                self.task.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
         try:
             while not self.finished and self.epoch < cfg.epochs:
                 train_metrics = self.train_epoch()
@@ -559,6 +560,9 @@ class Trainer:
             if self.dist:
                 self.dist.barrier()  # rank 0's files are complete when any rank returns
         finally:
+            # let the wrapper, and with it the process group's last reference, go now: one
+            # left for the interpreter's exit can abort the process (gloo's threads)
+            self.ddp = None
             if self._writer is not None:
                 self._writer.close()
                 self._writer = None
