@@ -228,7 +228,7 @@ def test_eval_gaps_flies_each_controller_on_the_same_gap_flights(tiny_workdir, t
     out = invoke("eval", "gaps", "--controllers", f"a={run},b={run}", "--out", str(tmp_path / "g"),
                  "--rows", "6", "--flights", "1", "--row-length", "6", "--image-size", "32", "--workers", "1",
                  "--no-progress")
-    assert "before a failure" in out
+    assert "before a failure" in out and "b: less a, flight by flight: alone m +0.00 (p -)" in out
     doc = json.loads((tmp_path / "g" / "gaps.json").read_text())
     assert doc["missing_rate"] == 0.25 and set(doc["arms"]) == {"a", "b"}
     assert doc["arms"]["a"] == doc["arms"]["b"]  # the same controller on the same flights

@@ -200,4 +200,13 @@ def gaps(
                    f"{a['flights']} completed, {a['collisions_at_gap']} of {a['collisions']} collisions at a "
                    f"gap); watched {w['failures']} failures, {w['failures_at_gap']} at a gap "
                    f"({per} per 100 m)")
+    for name, d in report["paired"].items():
+        cells = [f"{what} {d[k]['mean']:+.2f} (p {_p_value(d[k]['ttest']['p'])})" for what, k in
+                 (("alone m", "alone_distance_m"), ("watched failures", "watched_failures"),
+                  ("at a gap", "watched_gap_failures"))]
+        typer.echo(f"{name:>10}: less {report['reference']}, flight by flight: {', '.join(cells)}")
     typer.echo(f"report: {Path(out).resolve() / REPORT_FILE}")
+
+
+def _p_value(p: float | None) -> str:
+    return "-" if p is None else f"{p:.2g}"
