@@ -112,6 +112,7 @@ def test_sim_expert_flies_a_short_row(tmp_path) -> None:
     assert "walnut" in out
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["row"] == 1 and summary["conditions"]["weather"] == "windy"
+    assert "preset" not in summary["conditions"] and list(summary["flights"]) == ["walnut"]
     assert (tmp_path / "walnut_frames.png").is_file() and (tmp_path / "walnut_map.png").is_file()
 
 

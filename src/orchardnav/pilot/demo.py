@@ -66,7 +66,8 @@ def fly_presets(
         raise OrchardNavError(f"sim expert: {exc}") from exc
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    summary: dict[str, Any] = {"row": base.row, "seed": seed, "conditions": to_dict(base), "flights": {}}
+    shared = {k: v for k, v in to_dict(base).items() if k != "preset"}  # a flight's preset is its key
+    summary: dict[str, Any] = {"row": base.row, "seed": seed, "conditions": shared, "flights": {}}
     cfg = sim_config or SimConfig()
     for cond in progress_bar(flights, desc="flying", unit="row"):
         env = OrchardRowEnv(sim_config=cfg, conditions=cond)
