@@ -238,6 +238,21 @@ def test_eval_gaps_flies_each_controller_on_the_same_gap_flights(tiny_workdir, t
     assert res.returncode == 2 and "distinct NAME=RUN_FOLDER" in res.stderr, res.stderr
 
 
+def test_the_walnut_takeover_script_flies_both_pilots_on_the_same_lanes(tiny_workdir, tmp_path) -> None:
+    script = Path(__file__).parents[2] / "scripts" / "walnut_takeover.py"
+    res = subprocess.run([sys.executable, str(script), "--loop", str(tiny_workdir), "--out", str(tmp_path),
+                          "--rows", "1", "--flights", "1", "--row-length", "6", "--workers", "1"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((tmp_path / "summary.json").read_text())
+    assert set(doc) == {"default", "fast"}
+    assert doc["fast"]["reaction_delay_s"][0] < doc["default"]["reaction_delay_s"][0]
+    for arm in doc.values():
+        assert arm["flights"] == 1 and arm["collisions"] == len(arm["collided"])
+        assert all(isinstance(c["pilot_flying"], bool) and c["pilot_for_s"] >= 0 for c in arm["collided"])
+    assert (tmp_path / "fast" / "flights" / "r1-0.json").is_file()
+
+
 def test_dagger_and_reproduce_take_a_pilot_variant(tmp_path) -> None:
     from orchardnav.config import load_yaml
     from orchardnav.imitation import DaggerProfile
