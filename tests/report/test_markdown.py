@@ -10,7 +10,7 @@ def _tested(values: list[float]) -> dict:
     return {**sample_summary(values), "ttest": paired_ttest(values)}
 
 
-def _memory_doc(paired: bool) -> dict:
+def _memory_doc() -> dict:
     rates = sample_summary([4.0, 5.0, 6.0])
     arm = {"alone_distance_m": sample_summary([20.0, 21.0]), "alone_collisions": 1,
            "alone_collisions_at_gap": 0, "failures_per_100m": rates, "gap_failures_per_100m": rates,
@@ -19,13 +19,13 @@ def _memory_doc(paired: bool) -> dict:
                   "watched_failures": _tested([-1.0, -1.0, -1.1, -0.9] * 3),
                   "watched_gap_failures": _tested([0.0, -1.0, 0.0, 0.0])}
     return {"arms": {"vae": arm, "vae-memory": arm}, "flights": 4, "rows": [0], "missing_rate": 0.25,
-            "paired": per_flight if paired else None,
+            "paired": per_flight,
             "seed_differences": {"failures_per_100m": _tested([-2.0, -3.0, -2.5]),
                                  "gap_failures_per_100m": _tested([-1.0])}}
 
 
 def test_the_memory_section_tables_both_arms_and_every_paired_difference():
-    text = "\n".join(_memory(_memory_doc(paired=True)))
+    text = "\n".join(_memory(_memory_doc()))
     assert "VAE controller with a memory" in text and "VAE controller (no memory)" in text
     assert "| watched: failures per flight | -1.00 (-1.05 – -0.95), n = 12 | < 0.0001 |" in text
     assert "| watched: failures per 100 m, per seed | -2.50 (-3.74 – -1.26), n = 3 | 0.0131 |" in text
@@ -33,9 +33,7 @@ def test_the_memory_section_tables_both_arms_and_every_paired_difference():
     assert "per flight" in text and text.count("\n| watched:") == 4
 
 
-def test_an_older_pool_without_per_flight_counts_tables_the_seeds_alone():
-    text = "\n".join(_memory(_memory_doc(paired=False)))
-    assert "per flight" not in text and "failures per 100 m, per seed" in text
+def test_no_memory_section_without_gap_flights_and_p_values_to_four_places():
     assert _memory(None) == [] and _p(0.02223) == "0.0222" and _p(None) == "-"
 
 

@@ -94,10 +94,10 @@ def paired_arms(arm: dict[str, Any], reference: dict[str, Any]) -> dict[str, Any
                 "watched_failures": a["watched"]["failures_by_flight"],
                 "watched_gap_failures": a["watched"]["gap_failures_by_flight"]}
 
-    pairs = {k: (v, flights(reference)[k]) for k, v in flights(arm).items()}
+    ref = flights(reference)
     out = {}
-    for key, (a, b) in pairs.items():
-        d = [float(x) - float(y) for x, y in zip(a, b, strict=True)]
+    for key, values in flights(arm).items():
+        d = [float(x) - float(y) for x, y in zip(values, ref[key], strict=True)]
         out[key] = {**sample_summary(d), "ttest": paired_ttest(d)}
     return out
 

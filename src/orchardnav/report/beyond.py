@@ -151,8 +151,7 @@ def pooled_memory(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
     alone distance before a failure (m), and over the seeds of the watched failures per 100 m,
     the failures at a gap per 100 m, their share of the failures and the share of ticks at a
     gap. Then the memory policy less the VAE's: ``paired`` flight by flight over every seed's
-    flights (`eval.gaps.paired_arms`; None where a seed's report predates the watched flights'
-    per-flight counts), and ``seed_differences``, seed by seed, of the watched failures and
+    flights (`eval.gaps.paired_arms`), and ``seed_differences``, seed by seed, of the watched failures and
     failures at a gap per 100 m (`sample_summary` and `paired_ttest` over the seeds: the
     policies' own spread). None unless every seed has a report."""
     paths = [seed_dir(workdir, s) / GAPS_DIR / gaps.REPORT_FILE for s in seeds]
@@ -171,8 +170,7 @@ def pooled_memory(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
             **{k: sample_summary([float(w[k]) for w in watched if w[k] is not None]) for k in WATCHED_RATES},
         }
     pooled = {name: _pooled_arm([d["arms"][name] for d in docs]) for name in GAP_ARMS}
-    paired = (gaps.paired_arms(pooled[MEMORY_LOOP], pooled["vae"])
-              if all(a is not None for a in pooled.values()) else None)
+    paired = gaps.paired_arms(pooled[MEMORY_LOOP], pooled["vae"])
     differences = {}
     for k in ("failures_per_100m", "gap_failures_per_100m"):
         per_seed = [(d["arms"][MEMORY_LOOP]["watched"][k], d["arms"]["vae"]["watched"][k]) for d in docs]
@@ -185,11 +183,9 @@ def pooled_memory(workdir: Path, seeds: list[int]) -> dict[str, Any] | None:
             "flights": sum(d["arms"]["vae"]["alone"]["flights"] for d in docs)}
 
 
-def _pooled_arm(arms: list[dict[str, Any]]) -> dict[str, Any] | None:
+def _pooled_arm(arms: list[dict[str, Any]]) -> dict[str, Any]:
     """The seeds' `eval.gaps.gap_arm` of one controller as one, their per-flight lists end to
-    end (what `eval.gaps.paired_arms` reads); None when one lacks the watched flights' counts."""
-    if not all("failures_by_flight" in a["watched"] for a in arms):
-        return None
+    end (what `eval.gaps.paired_arms` reads; `write_memory` has brought every report up to date)."""
     distances = [v for a in arms for v in a["alone"]["distance_m"]["values"]]
     return {"alone": {"distance_m": {"values": distances}},
             "watched": {k: [v for a in arms for v in a["watched"][k]]

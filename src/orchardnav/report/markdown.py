@@ -332,7 +332,7 @@ def _memory(memory: dict[str, Any] | None) -> list[str]:
                    "watched: failures per 100 m", "at a gap per 100 m", "share at a gap", "ticks at a gap"],
                   rows)
     rows = [[what, _cell(d, fmt), _p(d["ttest"]["p"])] for what, d, fmt in (
-        *(((what, memory["paired"][k], fmt) for what, k, fmt in MEMORY_PAIRS) if memory["paired"] else ()),
+        *((what, memory["paired"][k], fmt) for what, k, fmt in MEMORY_PAIRS),
         *((what, memory["seed_differences"][k], _ms) for what, k in MEMORY_SEED_DIFFERENCES))]
     out += ["", "The memory policy less the memoryless one, flight by flight on the same flights and seed by "
                 "seed (paired t-test, two-sided):", ""]
