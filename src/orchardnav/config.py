@@ -15,6 +15,13 @@ from orchardnav.errors import OrchardNavError
 T = TypeVar("T")
 
 
+
+INSTRUMENT_VERSION = 2
+"""Version of the measuring instrument: the simulated pilot's rules and steering and the orchard
+generator, which decide every intervention rate and distance. Saved in every loop's profile; a
+workdir made with another version is refused, not mixed (2: the pilot looks ahead along the
+drone's path; lanes a centred drone can pass)."""
+
 def to_dict(obj: Any) -> Any:
     """A dataclass (nested ones too) as plain YAML/JSON-safe data."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):

@@ -22,3 +22,7 @@ PILOT = "pilot"
 
 MAX_YAW_RATE_DEG = 45.0
 """Yaw rate at command ±1, deg/s (paper, Sec. 3.3: the limit that keeps visual odometry)."""
+
+BUILTIN_PREFIX = "builtin:"
+"""A controller named so is a built-in reference one (`orchardnav.models.builtin`), not a path:
+stored and resolved as it is."""

@@ -11,16 +11,23 @@ import os
 from pathlib import Path
 
 from orchardnav.errors import OrchardNavError
+from orchardnav.keys import BUILTIN_PREFIX
 
 
 def stored_path(path: str | Path, base: str | Path) -> str:
-    """``path`` relative to the folder ``base`` (``..`` where it lies outside), POSIX-style."""
+    """``path`` relative to the folder ``base`` (``..`` where it lies outside), POSIX-style; a
+    built-in controller's name (`keys.BUILTIN_PREFIX`) as it is."""
+    if str(path).startswith(BUILTIN_PREFIX):
+        return str(path)
     rel = os.path.relpath(Path(path).resolve(), Path(base).resolve())
     return Path(rel).as_posix()
 
 
 def resolved_path(stored: str | Path, base: str | Path) -> Path:
-    """The path ``stored`` in folder ``base`` (by `stored_path`, or absolute), made absolute."""
+    """The path ``stored`` in folder ``base`` (by `stored_path`, or absolute), made absolute; a
+    built-in controller's name as it is."""
+    if str(stored).startswith(BUILTIN_PREFIX):
+        return Path(str(stored))
     p = Path(stored)
     return p if p.is_absolute() else Path(os.path.normpath(Path(base).resolve() / p))
 

@@ -14,7 +14,14 @@ from orchardnav.eval.failures import (
     row_end_x,
 )
 from orchardnav.eval.rollout import FlightResult, FlightSpec
-from orchardnav.pilot.intervention import RULE_COLLISION, RULE_HEADING, RULE_OBSTACLE, RULE_SIDE, RULES
+from orchardnav.pilot.intervention import (
+    RULE_COLLISION,
+    RULE_HEADING,
+    RULE_OBSTACLE,
+    RULE_PATH,
+    RULE_SIDE,
+    RULES,
+)
 from orchardnav.world import make_orchard
 from orchardnav.world.conditions import FlightConditions
 
@@ -113,7 +120,7 @@ def test_failure_summary_counts_per_cause_and_condition():
     end = row_end_x(flight_orchard(holey), 1)
     assert s["near_missing_tree"] == 1 + int(np.any(np.abs(gaps - 30.0) <= 3.0))
     assert s["near_row_end"] == int(xs[at_gap] >= end - 4.0) + 1
-    assert s["by_rule"] == {RULE_OBSTACLE: 1, RULE_SIDE: 1, RULE_HEADING: 0}
+    assert s["by_rule"] == {RULE_OBSTACLE: 1, RULE_SIDE: 1, RULE_HEADING: 0, RULE_PATH: 0}
     assert set(s["by_rule"]) == set(RULES)  # collisions are counted apart
     assert s["by_season"] == {"spring": 0, "summer": 0, "autumn": 2, "winter": 0}
     assert s["by_time_of_day"] == {"morning": 2, "noon": 0, "afternoon": 0}

@@ -48,60 +48,62 @@ def vae_run(tmp_path_factory):
 
 def test_auto_exports_the_graph_once_and_again_for_newer_weights(tmp_path):
     run = str(_vae_run(tmp_path / "vae"))
-    flown = rt.flown_as([run, run], "auto", HW)
-    graph = rt.flight_graph(run, HW)
+    flown = rt.flown_as([run, run], "auto", HW, tmp_path / "graphs")
+    graph = rt.flight_graph(run, HW, tmp_path / "graphs")
     assert flown == {run: str(graph)} and graph.is_file()
     stamp = os.stat(graph).st_mtime_ns
-    assert rt.flown_as([run], "auto", HW) == {run: str(graph)}
+    assert rt.flown_as([run], "auto", HW, tmp_path / "graphs") == {run: str(graph)}
     assert os.stat(graph).st_mtime_ns == stamp  # fresh: not exported again
     weights = tmp_path / "vae" / "model.safetensors"
     os.utime(weights, ns=(stamp + 10**9, stamp + 10**9))  # a refit: newer weights
-    rt.flown_as([run], "auto", HW)
+    rt.flown_as([run], "auto", HW, tmp_path / "graphs")
     assert os.stat(graph).st_mtime_ns > stamp
-    other = rt.flown_as([run], "auto", (48, 64))  # another camera: its own graph
-    assert other == {run: str(rt.flight_graph(run, (48, 64)))}
+    other = rt.flown_as([run], "auto", (48, 64), tmp_path / "graphs")  # another camera: its own graph
+    assert other == {run: str(rt.flight_graph(run, (48, 64), tmp_path / "graphs"))}
+    assert not list((tmp_path / "vae").glob("*.onnx"))  # the run folder, an input, is never written
 
 
 def test_torch_onnx_files_and_ross2013_fly_as_they_are(tmp_path, vae_run):
     run = str(vae_run)
-    assert rt.flown_as([run], "torch", HW) == {run: run}
+    assert rt.flown_as([run], "torch", HW, tmp_path / "graphs") == {run: run}
     ross = tmp_path / "ross"
     ross.mkdir()
     cfg = Ross2013Config(features=Ross2013FeatureConfig(image_size=32))
     save_weights(Ross2013Model(cfg), ross / "model.safetensors", "ross2013")
     write_run_config(ross, RunConfig("ross2013", to_dict(cfg)))
-    assert rt.flown_as([str(ross)], "auto", HW) == {str(ross): str(ross)}
+    assert rt.flown_as([str(ross)], "auto", HW, tmp_path / "graphs") == {str(ross): str(ross)}
     assert not list(ross.glob("*.onnx"))
-    file = str(rt.flight_graph(run, HW))
-    assert rt.flown_as([file], "onnxruntime", HW) == {file: file}
+    file = str(rt.flight_graph(run, HW, tmp_path / "graphs"))
+    assert rt.flown_as([file], "onnxruntime", HW, tmp_path / "graphs") == {file: file}
 
 
-def test_without_onnxruntime_auto_flies_torch_and_onnxruntime_says_what_to_install(monkeypatch, vae_run):
+def test_without_onnxruntime_auto_flies_torch_and_onnxruntime_says_what_to_install(monkeypatch, tmp_path,
+                                                                                   vae_run):
     monkeypatch.setattr(rt, "onnxruntime_installed", lambda: False)
     run = str(vae_run)
-    assert rt.flown_as([run], "auto", HW) == {run: run}
+    assert rt.flown_as([run], "auto", HW, tmp_path / "graphs") == {run: run}
     with pytest.raises(OrchardNavError, match=r"orchardnav\[deploy\]"):
-        rt.flown_as([run], "onnxruntime", HW)
+        rt.flown_as([run], "onnxruntime", HW, tmp_path / "graphs")
 
 
 def test_a_run_folder_it_cannot_write_in_flies_torch_under_auto(monkeypatch, tmp_path):
     run = str(_vae_run(tmp_path / "vae"))
 
     def refuse(*args, **kwargs):
-        raise PermissionError(13, "Permission denied", str(rt.flight_graph(run, HW)))
+        raise PermissionError(13, "Permission denied", str(rt.flight_graph(run, HW, tmp_path / "graphs")))
 
     monkeypatch.setattr("orchardnav.models.onnx_export.export_onnx", refuse)
     with pytest.warns(UserWarning, match="flying in torch"):
-        assert rt.flown_as([run], "auto", HW) == {run: run}
+        assert rt.flown_as([run], "auto", HW, tmp_path / "graphs") == {run: run}
     with pytest.raises(OrchardNavError, match="cannot export its flight graph"):
-        rt.flown_as([run], "onnxruntime", HW)
+        rt.flown_as([run], "onnxruntime", HW, tmp_path / "graphs")
 
 
 def test_an_unknown_runtime_is_refused():
     with pytest.raises(OrchardNavError, match="runtime must be one of"):
         RolloutConfig(runtime="tensorrt")
     with pytest.raises(OrchardNavError, match="runtime must be one of"):
-        rt.flown_as([], "jax", HW)
+        rt.flown_as([], "jax", HW, "graphs")
 
 
 def test_a_flight_on_onnxruntime_flies_the_commands_torch_flies(tmp_path, vae_run):

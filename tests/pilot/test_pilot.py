@@ -10,6 +10,7 @@ from orchardnav.pilot.intervention import (
     RULE_COLLISION,
     RULE_HEADING,
     RULE_OBSTACLE,
+    RULE_PATH,
     RULE_SIDE,
     RULES,
     InterventionConfig,
@@ -76,23 +77,26 @@ def test_danger_rules():
     assert is_unsafe(_row(obstacle_ahead=0.5), 0.6, cfg)
     assert is_unsafe(_row(left_margin=0.1), 0.6, cfg)
     assert is_unsafe(_row(heading_error=math.radians(50)), 0.6, cfg)
+    assert is_unsafe(_row(path_clearance=0.0), 0.6, cfg)  # turning into a tree: seen before the nose
+    assert not is_safe(_row(path_clearance=0.2), 0.6, cfg)  # hysteresis: safe again above path_safe
 
 
 def test_unsafe_reasons_name_each_rule_that_holds():
     cfg = InterventionConfig()
-    assert RULES == (RULE_OBSTACLE, RULE_SIDE, RULE_HEADING) and RULE_COLLISION not in RULES
+    assert RULES == (RULE_OBSTACLE, RULE_SIDE, RULE_HEADING, RULE_PATH) and RULE_COLLISION not in RULES
     assert unsafe_reasons(_row(), 0.6, cfg) == ()
     assert unsafe_reasons(_row(obstacle_ahead=0.5), 0.6, cfg) == (RULE_OBSTACLE,)
     assert unsafe_reasons(_row(obstacle_ahead=0.5), 0.1, cfg) == ()  # 5 s away at 0.1 m/s
     assert unsafe_reasons(_row(right_margin=0.1), 0.6, cfg) == (RULE_SIDE,)
     assert unsafe_reasons(_row(heading_error=-math.radians(50)), 0.6, cfg) == (RULE_HEADING,)
-    all_three = _row(obstacle_ahead=0.5, left_margin=0.1, heading_error=math.radians(50))
-    assert unsafe_reasons(all_three, 0.6, cfg) == RULES
+    assert unsafe_reasons(_row(path_clearance=0.05), 0.6, cfg) == (RULE_PATH,)
+    every = _row(obstacle_ahead=0.5, left_margin=0.1, heading_error=math.radians(50), path_clearance=-0.2)
+    assert unsafe_reasons(every, 0.6, cfg) == RULES
     # On the thresholds the rules do not hold yet (strict comparisons, as before).
     edge = _row(obstacle_ahead=cfg.ttc_takeover, left_margin=cfg.side_takeover,
                 heading_error=cfg.heading_takeover)
     assert unsafe_reasons(edge, 1.0, cfg) == () and not is_unsafe(edge, 1.0, cfg)
-    for row in (_row(), _row(obstacle_ahead=0.5), _row(left_margin=0.1), all_three):
+    for row in (_row(), _row(obstacle_ahead=0.5), _row(left_margin=0.1), every):
         assert is_unsafe(row, 0.6, cfg) == bool(unsafe_reasons(row, 0.6, cfg))
 
 
@@ -271,3 +275,24 @@ def test_the_alerted_delay_leaves_an_unassisted_pilots_draws_as_they_were():
         cfg.command_noise * math.sqrt(1 - math.exp(-2 / 30 / cfg.noise_time_constant)) * ref.normal())
     with pytest.raises(ValueError, match="≥ 0"):
         InterventionConfig(alerted_reaction_delay=(-0.1, 0.0))
+
+
+def test_the_pilot_does_not_steer_into_a_tree_it_sees_coming():
+    """PilotConfig.avoid_clearance: the expert's command, unless its path over the next 2 s runs
+    into a tree; then the nearest command whose path keeps clear."""
+    from types import SimpleNamespace
+
+    from orchardnav.pilot.shared_control import PilotConfig, SimulatedPilot
+    from orchardnav.sim.geometry import path_clearance, predicted_path
+
+    pilot = SimulatedPilot(PilotConfig())
+    tree = np.array([[1.2, 0.8, 0.15, 1.0]])  # ahead and to the left
+    view = SimpleNamespace(pos=np.array([0.0, 0.0, 1.8]), vel_world=np.array([0.6, 0.0, 0.0]), circles=tree)
+    rate = math.radians(45.0)
+    assert path_clearance(tree, predicted_path(view.pos, view.vel_world, 0.6 * rate)) < 0.15  # into it
+    chosen = pilot._clear_of_trees(0.6, view)
+    kept = path_clearance(tree, predicted_path(view.pos, view.vel_world, chosen * rate))
+    assert chosen < 0.6 and kept >= 0.15
+    assert pilot._clear_of_trees(-0.2, view) == -0.2  # clear already: the expert's own
+    off = SimulatedPilot(PilotConfig(avoid_clearance=0.0))
+    assert off._clear_of_trees(0.6, view) == 0.6

@@ -81,3 +81,30 @@ def test_yaw_rate_command_is_clipped():
 def test_bad_gain_rejected():
     with pytest.raises(ValueError, match="kp_rate"):
         ControlConfig(kp_rate=0.0)
+
+
+def _hover(mem, vel_world, cfg=None):
+    return cascaded_control(cfg or ControlConfig(), mem, 1 / 240, 1.8, np.asarray(vel_world, float),
+                            (0.0, 0.0, 0.0), np.zeros(3), 1.8, 0.0, 0.0)
+
+
+def test_lateral_integral_leans_against_a_steady_drift():
+    # Drifting right (−y) for 1 s: the integral keeps rolling left after the drift has stopped.
+    mem = ControllerMemory()
+    for _ in range(240):
+        _hover(mem, [0.0, -0.1, 0.0])
+    assert mem.int_vy == pytest.approx(0.1, rel=1e-6)  # m, heading frame
+    f = _hover(mem, np.zeros(3))
+    right, left = f[2] + f[3], f[0] + f[1]
+    assert right > left  # right rotors harder: roll left, towards +y
+    p_only = _hover(ControllerMemory(int_vy=0.1), np.zeros(3), ControlConfig(ki_vy=0.0))
+    assert np.allclose(p_only, p_only[0])  # no integral: level
+
+
+def test_lateral_integral_is_bounded_and_gain_checked():
+    mem = ControllerMemory()
+    for _ in range(5000):
+        _hover(mem, [0.0, -5.0, 0.0])
+    assert mem.int_vy == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="ki_vy"):
+        ControlConfig(ki_vy=-1.0)

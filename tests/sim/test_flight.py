@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from orchardnav.sim import DisturbanceConfig, OrchardSim, SimConfig
+from orchardnav.sim.control import ControlConfig
 from orchardnav.world import make_orchard
 
 
@@ -74,16 +75,21 @@ def test_same_seed_same_trajectory():
     assert np.array_equal(runs[0][1], runs[1][1])
 
 
-def test_imbalance_makes_it_drift_sideways():
+@pytest.mark.parametrize("control, drifts",
+                         [(ControlConfig(kp_vy=1.0, ki_vy=0.0), True), (ControlConfig(), False)])
+def test_imbalance_pushes_it_sideways_and_the_lateral_integral_holds_it(control, drifts):
     spec = make_orchard(preset="mixed", seed=1)
     cfg = SimConfig(
-        disturbances=DisturbanceConfig(gust_std=0.0, imbalance_force=0.3, state_noise_std=(0.0,) * 6)
+        disturbances=DisturbanceConfig(gust_std=0.0, imbalance_force=0.3, state_noise_std=(0.0,) * 6),
+        control=control,
     )
     sim = OrchardSim(spec, cfg)
     sim.reset(2, np.random.default_rng(0), lateral_jitter=0.0, yaw_jitter=0.0)
     for _ in range(300):
         sim.step(0.0)
-    assert abs(sim.row_state().lateral_offset) > 0.5
+    offset = abs(sim.row_state().lateral_offset)
+    assert offset > 0.5 if drifts else offset < 0.15
+    assert abs(sim.drone_state().vel_body[1]) > 0.05 if drifts else abs(sim.drone_state().vel_body[1]) < 0.01
 
 
 @pytest.mark.parametrize(

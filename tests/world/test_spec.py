@@ -25,10 +25,25 @@ def test_paper_geometry(preset):
     p = PRESETS[preset]
     spec = make_orchard(preset=preset, seed=0)
     assert spec.row_spacing == p.row_spacing and spec.tree_spacing == p.tree_spacing
-    assert abs(spec.row_length - p.row_length) < p.tree_spacing
+    assert abs(spec.row_length - p.row_length) <= p.tree_spacing / 2
     assert spec.n_tree_rows >= 8 and spec.n_lanes >= 7
     rows = {t.row for t in spec.trees}
     assert rows == set(range(spec.n_tree_rows))
+
+
+@pytest.mark.parametrize(("preset", "paper"), [("mixed", 73.15), ("walnut", 152.4), ("almond", 146.3)])
+def test_rows_are_the_papers_length(preset, paper):
+    spec = make_orchard(preset=preset, seed=0)
+    assert abs(spec.row_length - paper) <= 0.1  # whole tree spacings, rounded to 1 cm (20 ft: 6.10 m)
+    assert max(t.base[0] for t in spec.trees) == pytest.approx(spec.row_length, abs=0.5)
+
+
+def test_a_given_row_length_holds_the_whole_spacings_that_fit():
+    assert make_orchard(preset="mixed", seed=0, row_length=30.0).row_length == pytest.approx(6 * 4.57)
+    assert make_orchard(preset="mixed", seed=0, row_length=8.0).row_length == pytest.approx(4.57)
+    assert make_orchard(preset="walnut", seed=0, row_length=12.1).row_length == pytest.approx(2 * 6.10)
+    # short of one spacing: one all the same
+    assert make_orchard(preset="walnut", seed=0, row_length=5.5).row_length == pytest.approx(6.10)
 
 
 def test_winter_is_bare_and_spring_dense():

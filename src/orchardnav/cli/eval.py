@@ -210,3 +210,38 @@ def gaps(
 
 def _p_value(p: float | None) -> str:
     return "-" if p is None else f"{p:.2g}"
+
+
+@app.command()
+def calibrate(
+    out: Path = typer.Option(..., "--out", help="Folder for calibration.json, calibration.md, the flights."),
+    presets: str = typer.Option("mixed,walnut,almond", help="Comma-separated orchard presets."),
+    seasons: str = typer.Option("spring,summer,autumn,winter", help="Comma-separated seasons."),
+    controllers: str = typer.Option("builtin:straight,builtin:weave,builtin:random",
+                                    help="Comma-separated reference controllers flown with the pilot "
+                                         "watching (builtin:… or run folders)."),
+    rows: str | None = typer.Option(None, help="Comma-separated rows of each preset (default: every row)."),
+    flights: int = typer.Option(1, help="Flights per row, controller and season."),
+    row_length: float = typer.Option(30.0, help="Row length, m."),
+    speed: float = typer.Option(0.6, help="Forward speed, m/s."),
+    image_size: int = typer.Option(64, help="Camera width and height, px (the references do not look)."),
+    seed: int = typer.Option(0, help="Seeds the flights (the same for every controller)."),
+    workers: int | None = typer.Option(None, help=WORKERS_HELP),
+    progress: bool = typer.Option(True, help="A progress bar (on a terminal)."),
+) -> None:
+    """The instrument's calibration: per preset and season, the pilot alone and each reference
+    controller with the pilot watching: its share of ticks, distance between failures, collisions
+    (which must be 0); whether the place tells a bad controller from a good one (docs/dagger.md)."""
+    from orchardnav.eval.calibration import TABLE_FILE
+    from orchardnav.eval.calibration import calibrate as run
+    from orchardnav.eval.rollout import RolloutConfig
+
+    names = [c.strip() for c in controllers.split(",") if c.strip()]
+    conditions = FlightConditions(row_length=row_length, speed=speed)
+    cfg = RolloutConfig(sim=SimConfig(image_width=image_size, image_height=image_size), record=False)
+    places = [p.strip() for p in presets.split(",")], [s.strip() for s in seasons.split(",")]
+    lanes = None if rows is None else ints(rows, "--rows")
+    report = run(out, *places, names, lanes, flights, conditions, seed, cfg, workers, progress)
+    typer.echo((out / TABLE_FILE).read_text().rstrip())
+    typer.echo(f"collisions with the pilot watching: {report['collisions_watched']}; "
+               f"with the pilot alone: {report['pilot_alone_collisions']}")

@@ -10,6 +10,7 @@ import typer
 from orchardnav.cli.flags import build_config, command_with_flags, param
 from orchardnav.errors import OrchardNavError
 from orchardnav.world.generate import OrchardOptions
+from orchardnav.world.spec import OrchardSpec
 
 app = typer.Typer(help="Procedural orchards: make specs, draw maps.", no_args_is_help=True)
 
@@ -31,6 +32,18 @@ def check_output_file(path: Path, force: bool, suffixes: tuple[str, ...] = ()) -
         raise OrchardNavError(f"{path}: already exists; pass --force to overwrite it")
 
 
+def gap_line(spec: OrchardSpec) -> str:
+    """One line: the orchard's narrowest free gap (hull included) at flight heights, and each row's."""
+    from orchardnav.world.lanes import HEIGHT_RANGE, lane_gaps
+
+    gaps = lane_gaps(spec)
+    worst = min(range(len(gaps)), key=gaps.__getitem__)
+    lo, hi = HEIGHT_RANGE
+    per_row = " ".join(f"{g:.2f}" for g in gaps)
+    return (f"narrowest gap at {lo:.1f}–{hi:.1f} m: {gaps[worst]:.2f} m (row {worst}); "
+            f"rows 0–{len(gaps) - 1}: {per_row} m")
+
+
 def _make(kw: dict[str, Any], values: dict[str, Any]) -> None:
     from orchardnav.world import make_orchard, save_map
 
@@ -45,6 +58,7 @@ def _make(kw: dict[str, Any], values: dict[str, Any]) -> None:
     spec.save(out)
     rows = f"{spec.n_lanes} rows of {spec.row_length:.1f} m"
     typer.echo(f"{out}: {spec.preset} orchard, {len(spec.trees)} trees, {rows}")
+    typer.echo(gap_line(spec))
     if map_png is not None:
         save_map(spec, map_png)
         typer.echo(f"map: {map_png}")

@@ -17,8 +17,12 @@ from orchardnav.eval.metrics import command_histogram, pooled_metrics
 from orchardnav.eval.plots import flight_map
 from orchardnav.eval.rollout import FlightSpec, RolloutConfig, run_flights
 from orchardnav.lock import FolderLock
+from orchardnav.models.builtin import builtin_controller, is_builtin
+from orchardnav.models.checkpoint import read_run_config
+from orchardnav.models.onnx_runtime import is_onnx_file
 from orchardnav.paths import make_folder
 from orchardnav.world.conditions import FlightConditions
+from orchardnav.world.presets import PRESETS
 
 EVAL_ROWS = (6, 7)
 """Rows of the mixed orchard the imitation loop never flies (its training rows are 0–5)."""
@@ -64,10 +68,37 @@ def evaluate(
     except (ValueError, OrchardNavError) as exc:
         raise OrchardNavError(f"eval: {exc}") from exc
     out = Path(out)
-    as_backend(workers)
+    check_rows(base, rows)
+    check_flown(controller)
+    backend = as_backend(workers)
+    if backend.workers is not None and backend.workers > len(flights):
+        raise OrchardNavError(f"--workers {backend.workers}: at most {len(flights)}, one per flight "
+                              f"({len(rows)} rows × {flights_per_row} flights a row)")
     make_folder(out, "folder", "--out")
     with FolderLock(out, "evaluation output"):  # one writer: a second is refused, changing nothing
         return _fly_and_measure(controller, out, base, flights, watch, seed, rollout, workers, progress)
+
+
+def check_rows(conditions: FlightConditions, rows: Sequence[int], flag: str = "--rows") -> None:
+    """Refuse, before anything is made, a row the orchard of ``conditions`` does not have."""
+    lanes = PRESETS[conditions.preset].n_tree_rows - 1
+    bad = [int(r) for r in rows if not 0 <= int(r) < lanes]
+    if bad:
+        raise OrchardNavError(f"{flag} {','.join(map(str, bad))}: the {conditions.preset} orchard has "
+                              f"rows 0 to {lanes - 1}")
+
+
+def check_flown(controller: str | Path) -> None:
+    """Refuse, before anything is made, a controller that is neither a run folder, an ONNX file
+    nor a built-in one (`orchardnav.models.builtin`)."""
+    if is_builtin(controller):
+        builtin_controller(str(controller))
+        return
+    if is_onnx_file(controller):
+        if not Path(controller).is_file():
+            raise OrchardNavError(f"--controller {controller}: no such .onnx file")
+        return
+    read_run_config(controller)
 
 
 def _fly_and_measure(
@@ -93,7 +124,7 @@ def _fly_and_measure(
     for r in results:
         flight_map(r, out / "maps" / f"{r.spec.key}.png")
     doc = {
-        "controller": str(Path(controller).resolve()),
+        "controller": str(controller) if is_builtin(controller) else str(Path(controller).resolve()),
         "watched": watch,
         "conditions": to_dict(base),
         "flights": [{"key": r.spec.key, "row": r.spec.conditions.row, **r.metrics} for r in results],

@@ -28,6 +28,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -44,7 +45,7 @@ from orchardnav.errors import OrchardNavError
 from orchardnav.eval.backend import Backend, Workers, as_backend, default_workers
 from orchardnav.eval.latency import controller_backend
 from orchardnav.eval.metrics import flight_metrics
-from orchardnav.eval.runtime import check_runtime, flown_as
+from orchardnav.eval.runtime import GRAPHS_DIR, check_runtime, flown_as
 from orchardnav.eval.shipping import (
     FolderCopy,
     ShippedController,
@@ -53,6 +54,7 @@ from orchardnav.eval.shipping import (
     unpacked,
     write_folder,
 )
+from orchardnav.models.builtin import is_builtin
 from orchardnav.models.registry import load_controller
 from orchardnav.paths import resolved_path, stored_path
 from orchardnav.pilot.shared_control import FlightLog, PilotConfig, SimulatedPilot, fly
@@ -199,6 +201,8 @@ def _env(sim_cfg: SimConfig):
 
 def _controller(run_dir: str):
 
+    if is_builtin(run_dir):  # nothing on disk: one per name, `reset` at each flight
+        return _cached_controller((str(run_dir), 0), lambda: load_controller(run_dir))
     path = str(Path(run_dir).resolve())
     # an exported .onnx file, or a run folder
     weights = Path(path) if Path(path).is_file() else Path(path) / "model.safetensors"
@@ -345,6 +349,8 @@ def fly_shipped(spec: FlightSpec, cfg: RolloutConfig, doc: dict[str, Any],
     and comes back as files; `land` writes them. The env and controller stay for the next flight."""
     env = _env(cfg.sim)
     agent = _shipped_controller(controller) if controller is not None else None
+    if spec.controller and is_builtin(spec.controller):  # nothing to ship
+        agent = _controller(spec.controller)
     with tempfile.TemporaryDirectory(prefix="orchardnav-flight-") as tmp:
         result = fly_recorded(spec, cfg, env, agent, Path(tmp) / spec.key, doc)
         tree = read_folder(result.shard) if result.shard is not None else None
@@ -415,7 +421,7 @@ def spec_doc(spec: FlightSpec, out_dir: Path) -> dict[str, Any]:
 
 def _differences(a: FlightSpec, b: FlightSpec) -> list[str]:
     """The fields in which two specs differ, their controllers compared as resolved paths."""
-    da, db = ({**to_dict(x), "controller": x.controller and str(Path(x.controller).resolve())}
+    da, db = ({**to_dict(x), "controller": x.controller and str(resolved_path(x.controller, "."))}
               for x in (a, b))
     return sorted(k for k in da if da[k] != db[k])
 
@@ -453,6 +459,7 @@ def _init_worker(parent_pid: int) -> None:
     spawned worker inherits its environment.)
     """
     _die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent answers Ctrl-C (`_sigint_ignored`)
     _init_actor()
 
 
@@ -562,7 +569,7 @@ def run_flights(
     try:
         # what each controller flies as (its exported graph), made once here for every worker
         flown = flown_as([s.controller for s in todo if s.controller], cfg.runtime,
-                         (cfg.sim.image_height, cfg.sim.image_width))
+                         (cfg.sim.image_height, cfg.sim.image_width), out_dir / GRAPHS_DIR)
         if todo and (flier is not None or processes == 1 or (processes is not None and len(todo) == 1)):
             with one_torch_thread():  # as in a worker: the same numbers whoever flies it
                 for s in todo:
@@ -594,14 +601,46 @@ def _fly_in_processes(todo: list[FlightSpec], cfg: RolloutConfig, out_dir: Path,
     me = os.getpid()
     with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_init_worker,
                              initargs=(me,)) as pool:
-        futures = [pool.submit(_work, (s, cfg, str(out_dir), me, flown.get(s.controller or "")))
-                   for s in todo]
+        with _sigint_ignored():  # the first submit spawns the workers: born ignoring Ctrl-C
+            futures = [pool.submit(_work, (s, cfg, str(out_dir), me, flown.get(s.controller or "")))
+                       for s in todo]
         try:
             for future in as_completed(futures):
                 landed(future.result())
+        except KeyboardInterrupt:
+            # Ctrl-C: stop now. A flight cut in the air left no result file (the JSON is written
+            # last) and its shard is flown again from the start, so a rerun resumes cleanly.
+            _end_workers(pool)
+            raise
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)  # flights in the air still land
             raise
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT for a moment (in the main thread): a process spawned meanwhile inherits
+    the ignoring through ``exec`` and so never prints a traceback of its own on Ctrl-C, from its
+    first import on; the parent alone answers Ctrl-C (`_end_workers`)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+def _end_workers(pool: ProcessPoolExecutor) -> None:
+    """End the pool's workers now, the flights in the air with them, and cancel the rest."""
+    terminate = getattr(pool, "terminate_workers", None)  # Python ≥ 3.14
+    if terminate is not None:
+        terminate()
+        return
+    for process in list((pool._processes or {}).values()):  # no public way before 3.14
+        process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _fly_on_ray(todo: list[FlightSpec], cfg: RolloutConfig, out_dir: Path, backend: Backend,
@@ -615,7 +654,7 @@ def _fly_on_ray(todo: list[FlightSpec], cfg: RolloutConfig, out_dir: Path, backe
     with RayPool(backend, min(backend.workers or cluster_cpus(), len(todo)), initializer=_init_actor) as pool:
         # Each controller's files go to the object store once, whatever the number of flights.
         shipped = {run: pool.put(ship_controller(flown.get(run, run)))
-                   for run in dict.fromkeys(s.controller for s in todo) if run}
+                   for run in dict.fromkeys(s.controller for s in todo) if run and not is_builtin(run)}
         for s in todo:
             pool.submit(fly_shipped, s, cfg, spec_doc(s, out_dir), shipped.get(s.controller or ""))
         try:

@@ -33,8 +33,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
-from orchardnav.config import load_yaml, save_yaml, to_dict
+from orchardnav.config import INSTRUMENT_VERSION, load_yaml, save_yaml, to_dict
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.backend import Workers, as_backend
 from orchardnav.eval.metrics import alone_metrics, command_histogram, pooled_metrics
@@ -128,6 +129,13 @@ def holds_profile(workdir: Path, profile: Any, what: str = "an imitation-loop wo
     things, naming it ``what``. Reads only."""
     path = workdir / PROFILE_FILE
     if path.exists():
+        made_with = instrument_of(path)
+        wanted = getattr(profile, "instrument", made_with)
+        if made_with != wanted:
+            raise OrchardNavError(
+                f"{workdir}: made with measuring instrument {made_with} (the simulated pilot and the "
+                f"orchards of an older orchardnav), not {wanted}: its numbers would not compare; pick "
+                f"another --workdir")
         saved = load_yaml(type(profile), path)
         if to_dict(saved) != to_dict(profile):
             a, b = to_dict(saved), to_dict(profile)
@@ -142,6 +150,15 @@ def holds_profile(workdir: Path, profile: Any, what: str = "an imitation-loop wo
     if any(p.name not in (LOCK_NAME, f"{PROFILE_FILE}.tmp", PILOT_FILE) for p in workdir.iterdir()):
         raise OrchardNavError(f"{workdir}: not empty and not {what}")
     return False
+
+
+def instrument_of(profile_file: Path) -> int:
+    """The instrument version a saved profile names (1: one saved before versions were kept)."""
+    try:
+        raw = yaml.safe_load(profile_file.read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return INSTRUMENT_VERSION  # unreadable: load_yaml names the fault
+    return int(raw.get("instrument", 1)) if isinstance(raw, dict) else INSTRUMENT_VERSION
 
 
 def run_dagger(

@@ -12,6 +12,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from orchardnav.config import INSTRUMENT_VERSION
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import STATE_NAMES
 from orchardnav.models.dronet import DroNetConfig
@@ -36,6 +37,8 @@ class DaggerProfile:
 
     name: str = "paper"
     """Profile name (for reports)."""
+    instrument: int = INSTRUMENT_VERSION
+    """The measuring instrument's version the loop's numbers come from (`config.INSTRUMENT_VERSION`)."""
     controller: str = "vae"
     """What learns: ``vae`` (VAE + latent policy) or a baseline (its default config)."""
     iterations: int = 3

@@ -2,9 +2,9 @@
 the camera, a planned headland turn into the next lane (``orchardnav mission fly``).
 
 In a lane the policy steers, seeing every frame, and the simulated pilot watches and takes over
-as in the imitation loop (`pilot.shared_control`). Once the plan (GPS) puts the drone within
-``camera_window_m`` of the lane's last trunk, the row-end detector
-(`models.row_end.RowEndDetector`) watches every frame; when its flag rises the planner takes
+as in the imitation loop (`pilot.step.SharedControl`; each take-over recorded per lane). Once
+the plan (GPS) puts the drone within ``camera_window_m`` of the lane's last trunk, the row-end
+detector (`models.row_end.RowEndDetector`) watches every frame; when its flag rises the planner takes
 control: straight on out of the row at the drone's own offset, the pilot still watching the
 lane, then the plan's turn (`mission.plan.exit_path`), by pure pursuit (`mission.follow`),
 nobody watching, into the next lane, where the policy takes over again. Should the camera miss
@@ -28,6 +28,7 @@ from orchardnav.keys import OBS_IMAGE, OBS_STATE
 from orchardnav.mission.follow import FollowConfig, PathFollower
 from orchardnav.mission.plan import BlockPlan, PlanConfig, RowLeg, exit_path, lane_end, plan_block
 from orchardnav.pilot.shared_control import PilotConfig, SimulatedPilot
+from orchardnav.pilot.step import SharedControl
 from orchardnav.progress import progress_bar
 from orchardnav.sim.config import SimConfig
 from orchardnav.sim.flight import OrchardSim
@@ -84,9 +85,13 @@ class RowRecord:
     end_before_m: float | None = None
     """How far before the lane's last trunk control passed to the planner, m (< 0: past it)."""
     interventions: int = 0
+    """The pilot's take-overs in the lane."""
     pilot_ticks: int = 0
     ticks: int = 0
     time_s: float = 0.0
+    takeovers: list[dict[str, Any]] = field(default_factory=list)
+    """Each take-over in the lane, and a collision while the policy flew (`pilot.step.Takeover.as_dict`:
+    time, place, rules, reaction, hand-back; ``x_m`` from the lane's first tick)."""
 
 
 @dataclass
@@ -100,6 +105,8 @@ class TurnRecord:
     interventions: int = 0
     """The pilot's take-overs on the way out of the row."""
     time_s: float = 0.0
+    takeovers: list[dict[str, Any]] = field(default_factory=list)
+    """Those take-overs (`pilot.step.Takeover.as_dict`; ``x_m`` from the turn's first tick)."""
 
 
 @dataclass
@@ -153,11 +160,10 @@ def _fly_row(sim: OrchardSim, leg: RowLeg, agent: Controller, detector: Any, pil
     sim.enter_lane(leg.lane, leg.direction)
     agent.reset()
     detector.reset()
-    if pilot is not None:
-        pilot.reset()
+    control = SharedControl(pilot)  # the pilot watches the policy, as in `fly` (None: nobody)
+    control.reset()
     end = _lane_frame_end(sim, leg)
     t0, limit = sim.time, cfg.row_time_factor * (sim.spec.row_length + 10.0) / sim.speed
-    flying = False
     while sim.time - t0 < limit:
         obs = {OBS_IMAGE: sim.render(), OBS_STATE: sim.policy_state()}
         row = sim.row_state()
@@ -165,22 +171,20 @@ def _fly_row(sim: OrchardSim, leg: RowLeg, agent: Controller, detector: Any, pil
         if ended is not None:
             rec.outcome, rec.ended_by, rec.end_before_m = "complete", ended, end - row.progress
             break
-        command = float(np.clip(agent.select_action(obs), -1.0, 1.0))  # every tick, as in `fly`
-        if pilot is not None:
-            pilot_cmd = pilot.command(sim)
-            was, flying = flying, pilot.watch.update(row, sim.speed)
-            rec.interventions += flying and not was
-            command = pilot_cmd if flying else command
-        if not math.isfinite(command):
-            raise OrchardNavError(f"the controller returned a non-finite command {command}")
+        agent_cmd = float(np.clip(agent.select_action(obs), -1.0, 1.0))  # every tick, as in `fly`
+        tick = control.step(sim, agent_cmd, row=row, frame=obs[OBS_IMAGE])
+        if not math.isfinite(tick.command):
+            raise OrchardNavError(f"the controller returned a non-finite command {tick.command}")
         track.append(sim.data.qpos[:2].copy())
-        who.append(PILOT if flying else AGENT)
+        who.append(PILOT if tick.pilot else AGENT)
         rec.ticks += 1
-        rec.pilot_ticks += flying
-        sim.step(command)
+        rec.pilot_ticks += tick.pilot
+        sim.step(tick.command)
         if sim.collided:
             rec.outcome = "collision"
             break
+    rec.takeovers = [t.as_dict() for t in control.finish(sim)]
+    rec.interventions = control.takeovers
     rec.time_s = sim.time - t0
     return rec
 
@@ -190,30 +194,30 @@ def _fly_turn(sim: OrchardSim, path: np.ndarray, row: RowLeg, pilot: SimulatedPi
     follower = PathFollower(exit_path(path, sim.data.qpos[:2].copy(), row), cfg.follow)
     length = float(np.sum(np.linalg.norm(np.diff(follower.path, axis=0), axis=1)))
     t0, limit = sim.time, 3.0 * length / sim.speed + 10.0
-    flying = False
+    # the planner has the drone: the pilot watches it afresh on the way out of the row
+    control = SharedControl(pilot)
+    control.reset()
     while sim.time - t0 < limit:
         s = sim.drone_state()
         if follower.done(s.pos):
             rec.outcome = "complete"
             break
         in_row = row.direction * (float(s.pos[0]) - row.end_x) < EXIT_WATCH_M
-        if pilot is not None and in_row:  # on the way out the pilot still watches the lane
-            pilot_cmd = pilot.command(sim)
-            was, flying = flying, pilot.watch.update(sim.row_state(), sim.speed)
-            rec.interventions += flying and not was
-        elif flying:  # out of the row: the planner has it
-            pilot.reset()  # type: ignore[union-attr]
-            flying = False
+        # on the way out the pilot still watches the lane; past it the planner flies alone
+        tick = control.step(sim) if pilot is not None and in_row else None
+        flying = tick is not None and tick.pilot
         track.append(s.pos[:2].copy())
         who.append(PILOT if flying else PLANNER)
         yaw_rate = follower.yaw_rate(s.pos, float(s.rpy[2]), sim.speed)
         if flying:
-            sim.step(pilot_cmd)
+            sim.step(tick.command)  # type: ignore[union-attr]
         else:
             sim.fly(yaw_rate, sim.speed, 0.0, sim.height)
         if sim.collided:
             rec.outcome = "collision"
             break
+    rec.takeovers = [t.as_dict() for t in control.finish()]
+    rec.interventions = control.takeovers
     rec.time_s = sim.time - t0
     return rec
 

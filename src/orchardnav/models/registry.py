@@ -224,10 +224,14 @@ def load_model(run_dir: str | Path, model: str | None = None, device: str = "cpu
 
 
 def load_controller(run_dir: str | Path, device: str = "cpu") -> Any:
-    """The `Controller` a training run's folder describes, whatever model it holds, or that an
-    exported ``.onnx`` file holds (`orchardnav.models.onnx_runtime`)."""
+    """The `Controller` a training run's folder describes, whatever model it holds, that an
+    exported ``.onnx`` file holds (`orchardnav.models.onnx_runtime`), or a built-in reference
+    controller ``builtin:NAME`` names (`orchardnav.models.builtin`)."""
+    from orchardnav.models.builtin import builtin_controller, is_builtin
     from orchardnav.models.onnx_runtime import is_onnx_file, load_onnx_controller
 
+    if is_builtin(run_dir):
+        return builtin_controller(str(run_dir))
     if is_onnx_file(run_dir):
         return load_onnx_controller(run_dir, device=device)
     name = read_run_config(run_dir).model

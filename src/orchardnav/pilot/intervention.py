@@ -1,8 +1,9 @@
 """When a watching pilot takes over, and when they hand back.
 
 The pilot watches the agent fly. When the flight is about to become unsafe — the time to reach
-an obstacle ahead, or the room left to the side, drops under a threshold, or the drone points
-away from the row — and stays so for a reaction delay, the pilot takes over and flies like the
+an obstacle ahead, or the room left to the side, drops under a threshold, the drone points away
+from the row, or the path it is turning onto runs near a tree — and stays so for a reaction
+delay, the pilot takes over and flies like the
 expert. Once the drone has been safe for a while, the pilot hands back. Delays are drawn per
 event and the pilot's sticks carry noise, so it is not a perfect oracle. Seeded.
 """
@@ -30,12 +31,18 @@ class InterventionConfig:
     """…or when the free space to either side of the hull drops below this, m."""
     heading_takeover: float = math.radians(35.0)
     """…or when the heading leaves the row direction by more than this, rad."""
+    path_takeover: float = 0.2
+    """…or when the path the drone will fly over the next `sim.geometry.PATH_HORIZON_S` (2 s) at
+    its speed and turn comes nearer an obstacle than this, m (`RowState.path_clearance`): a person
+    sees where a turn is going, not only where the nose points."""
     ttc_safe: float = 4.0
     """Safe again once the time to an obstacle ahead exceeds this, s."""
     side_safe: float = 0.8
     """…and the free space to both sides exceeds this, m."""
     heading_safe: float = math.radians(12.0)
     """…and the heading is within this of the row direction, rad."""
+    path_safe: float = 0.35
+    """…and the predicted path keeps at least this from every obstacle, m."""
     reaction_delay: tuple[float, float] = (0.35, 0.1)
     """Mean and standard deviation of the delay before taking over, s."""
     alerted_reaction_delay: tuple[float, float] = (0.15, 0.05)
@@ -59,6 +66,8 @@ class InterventionConfig:
             raise ValueError("safe thresholds must be at least the take-over thresholds")
         if self.heading_safe > self.heading_takeover:
             raise ValueError("heading_safe must not exceed heading_takeover")
+        if self.path_safe < self.path_takeover:
+            raise ValueError("path_safe must be at least path_takeover")
         if min(self.reaction_delay) < 0 or min(self.handback_delay) < 0 or self.command_noise < 0 \
                 or min(self.alerted_reaction_delay) < 0:
             raise ValueError(f"delays and noise must be ≥ 0, got {self}")
@@ -70,7 +79,8 @@ class InterventionConfig:
         return dataclasses.replace(
             self, ttc_takeover=self.ttc_takeover * factor, side_takeover=self.side_takeover * factor,
             heading_takeover=self.heading_takeover * factor, ttc_safe=self.ttc_safe * factor,
-            side_safe=self.side_safe * factor, heading_safe=self.heading_safe * factor)
+            side_safe=self.side_safe * factor, heading_safe=self.heading_safe * factor,
+            path_takeover=self.path_takeover * factor, path_safe=self.path_safe * factor)
 
 
 RULE_OBSTACLE = "obstacle_ahead"
@@ -79,7 +89,9 @@ RULE_SIDE = "side"
 """Take-over rule: the free space to one side of the hull is under ``side_takeover``."""
 RULE_HEADING = "heading"
 """Take-over rule: the heading leaves the row direction by more than ``heading_takeover``."""
-RULES: tuple[str, ...] = (RULE_OBSTACLE, RULE_SIDE, RULE_HEADING)
+RULE_PATH = "path"
+"""Take-over rule: the predicted path comes within ``path_takeover`` of an obstacle."""
+RULES: tuple[str, ...] = (RULE_OBSTACLE, RULE_SIDE, RULE_HEADING, RULE_PATH)
 """The take-over rules, in the order `unsafe_reasons` reports them."""
 RULE_COLLISION = "collision"
 """Not a rule the pilot watches: the reason recorded for a collision while the agent flew."""
@@ -98,7 +110,8 @@ def unsafe_reasons(row: RowState, speed: float, cfg: InterventionConfig) -> tupl
     """
     ttc = row.obstacle_ahead / max(speed, 0.05)
     side = min(row.left_margin, row.right_margin)
-    holds = (ttc < cfg.ttc_takeover, side < cfg.side_takeover, abs(row.heading_error) > cfg.heading_takeover)
+    holds = (ttc < cfg.ttc_takeover, side < cfg.side_takeover, abs(row.heading_error) > cfg.heading_takeover,
+             row.path_clearance < cfg.path_takeover)
     return tuple(rule for rule, h in zip(RULES, holds, strict=True) if h)
 
 
@@ -111,7 +124,8 @@ def is_safe(row: RowState, speed: float, cfg: InterventionConfig) -> bool:
     """True when the pilot would trust the agent with the drone again (with hysteresis)."""
     ttc = row.obstacle_ahead / max(speed, 0.05)
     side = min(row.left_margin, row.right_margin)
-    return ttc > cfg.ttc_safe and side > cfg.side_safe and abs(row.heading_error) < cfg.heading_safe
+    return (ttc > cfg.ttc_safe and side > cfg.side_safe and abs(row.heading_error) < cfg.heading_safe
+            and row.path_clearance > cfg.path_safe)
 
 
 class WatchingPilot:

@@ -1,4 +1,5 @@
-"""Shared control of one flight: the agent flies, the simulated pilot watches and takes over.
+"""The simulated pilot, and one row flown under shared control: the agent flies, the pilot
+watches and takes over (who flies each tick is decided by `pilot.step.SharedControl`).
 
 This is the roll-out of intervention-based imitation learning (paper, Algorithm 1): every
 tick is labelled with who flew it; the pilot's command is known on every tick (the expert
@@ -17,13 +18,14 @@ from typing import Any
 import numpy as np
 
 from orchardnav.controller import Controller
-from orchardnav.keys import AGENT, OBS_IMAGE, OBS_STATE, PILOT
+from orchardnav.keys import MAX_YAW_RATE_DEG, OBS_IMAGE, OBS_STATE
 from orchardnav.pilot.expert import Expert, ExpertConfig
-from orchardnav.pilot.intervention import RULE_COLLISION, InterventionConfig, WatchingPilot, unsafe_reasons
+from orchardnav.pilot.intervention import InterventionConfig, WatchingPilot
+from orchardnav.pilot.step import SharedControl, Takeover
 from orchardnav.sim import constants as C
 from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.sim.flight import OrchardSim
-from orchardnav.sim.geometry import RowState, corridor_bounds
+from orchardnav.sim.geometry import RowState, corridor_bounds, path_clearance, predicted_path
 from orchardnav.tick import Tick
 
 
@@ -86,6 +88,19 @@ class PilotConfig:
     """Take-over and hand-back."""
     demo_noise: DemoNoiseConfig = field(default_factory=DemoNoiseConfig)
     """Perturbation of demonstration flights (the pilot alone)."""
+    avoid_clearance: float = 0.15
+    """A person does not steer into a tree they see coming: when the path the pilot's command
+    would fly over `sim.geometry.PATH_HORIZON_S` comes nearer an obstacle than this, m, the pilot
+    takes the command nearest its own whose path keeps this clearance (or, if none does, the
+    one that keeps the most). 0 … −inf: the expert's command as it is."""
+
+    def __post_init__(self) -> None:
+        if not self.avoid_clearance < 1.0:
+            raise ValueError(f"avoid_clearance must be < 1 m, got {self.avoid_clearance}")
+
+
+AVOID_COMMANDS = tuple(float(c) for c in np.linspace(-1.0, 1.0, 9))
+"""The commands a pilot steering clear of a tree picks among."""
 
 
 class SimulatedPilot:
@@ -141,7 +156,27 @@ class SimulatedPilot:
             sim.spec.row_spacing / 2,
             C.COLLISION_RADIUS,
         )
-        return max(-1.0, min(1.0, a + self.watch.stick_noise()))
+        a = max(-1.0, min(1.0, a + self.watch.stick_noise()))
+        return self._clear_of_trees(a, v)
+
+    def _clear_of_trees(self, command: float, v: Any) -> float:
+        """``command``, or the nearest of `AVOID_COMMANDS` whose predicted path stays clear
+        (`PilotConfig.avoid_clearance`), in the lane's frame ``v``."""
+        margin = self.cfg.avoid_clearance
+        if not margin > 0 or not len(v.circles):
+            return command
+        rate = math.radians(MAX_YAW_RATE_DEG)
+
+        def clear(c: float) -> float:
+            return path_clearance(v.circles, predicted_path(v.pos, v.vel_world, c * rate))
+
+        if clear(command) >= margin:
+            return command
+        scored = [(clear(c), c) for c in AVOID_COMMANDS]
+        safe = [c for d, c in scored if d >= margin]
+        if safe:
+            return min(safe, key=lambda c: abs(c - command))
+        return max(scored)[1]
 
     def wants_control(self, info: dict[str, Any], speed: float, alerted: bool = False) -> bool:
         """Watch one tick (``info`` from the env); True while the pilot flies. ``alerted``: a
@@ -152,22 +187,6 @@ class SimulatedPilot:
 def row_state(info: dict[str, Any]) -> RowState:
     """The `RowState` in an env's ``info`` dict."""
     return RowState(**{k: info[k] for k in RowState.__dataclass_fields__})
-
-
-@dataclass(frozen=True)
-class Takeover:
-    """One failure of the agent: a take-over by the pilot, or a collision while the agent flew."""
-
-    tick: int
-    """Index in the flight's per-tick arrays of the first pilot tick (a collision: the last tick)."""
-    x_m: float
-    """Progress along the row from the flight's start, m (as in `FlightLog.failure_distances`)."""
-    rules: tuple[str, ...]
-    """Why: the take-over rules that held (``intervention.RULES``), or ``(RULE_COLLISION,)``."""
-    frame: np.ndarray
-    """(H, W, 3) uint8 RGB camera frame of that tick (a copy)."""
-    reaction_s: float = math.nan
-    """How long the rules had held when the pilot took over, s (NaN for a collision)."""
 
 
 @dataclass
@@ -275,63 +294,39 @@ def fly(
     """
     if agent is None and pilot is None:
         raise ValueError("fly() needs an agent, a pilot, or both")
-    hold = max(1, round(alert_hold_s / pilot.ctrl_dt)) if alert is not None and pilot is not None else 0
-    alerted_for, alarming, alarms = 0, False, 0
+    control = SharedControl(pilot, shared=agent is not None, alert_hold_s=alert_hold_s)
     obs, info = env.reset(seed=seed, options=options)
-    if pilot is not None:
-        pilot.reset()
+    control.reset()
     if agent is not None:
         agent.reset()
-    speed = env.sim.speed  # type: ignore[union-attr]
-    xy, flown, commands, fail = [], [], [], []
-    takeovers: list[Takeover] = []
-    reasons: tuple[str, ...] = ()  # the rules that held on the last agent tick on which any held
-    interventions, pilot_flying = 0, agent is None
+    sim = env.sim
+    assert sim is not None
+    watched = agent is not None and pilot is not None
+    xy, flown, commands = [], [], []
     x_start = furthest = float(info["progress"])
     while True:
-        pilot_cmd = pilot.command(env.sim) if pilot is not None else math.nan  # type: ignore[arg-type]
-        if agent is not None and pilot is not None:
-            was = pilot_flying
-            # the monitor watches every tick (its score may carry a history), but alarms only
-            # while the agent flies
-            on = bool(alert(obs)) if alert is not None else False
-            if not was:  # the pilot takes over on a tick the rules hold; keep the last ones that did
-                reasons = unsafe_reasons(row_state(info), speed, pilot.watch.thresholds()) or reasons
-                if alert is not None:
-                    alarms += on and not alarming
-                    alarming = on
-                    alerted_for = hold if on else max(0, alerted_for - 1)
-            pilot_flying = pilot.wants_control(info, speed, alerted_for > 0)
-            if pilot_flying and not was:
-                interventions += 1
-                fail.append(float(info["progress"]) - x_start)
-                takeovers.append(Takeover(len(xy), fail[-1], reasons, np.array(obs[OBS_IMAGE], copy=True),
-                                          pilot.watch.reaction_s))
-                reasons, alerted_for, alarming = (), 0, False
-        if agent is None:  # a demonstration: the pilot's command, perturbed
-            cmd = max(-1.0, min(1.0, pilot_cmd + pilot.demo_perturbation(env.sim)))  # type: ignore[union-attr,arg-type]
-        else:  # the agent sees every tick, the pilot's too (a memory, as onboard), flies its own
+        # the monitor scores every tick (its score may carry a history); it alarms while the agent flies
+        alarm = bool(alert(obs)) if alert is not None and watched else False
+        agent_cmd = None
+        if agent is not None:  # the agent sees every tick, the pilot's too (a memory, as onboard)
             agent_cmd = float(np.clip(agent.select_action(obs), -1.0, 1.0))
             if not math.isfinite(agent_cmd):
                 raise ValueError(f"controller returned a non-finite command {agent_cmd}")
-            cmd = pilot_cmd if pilot_flying else agent_cmd
-        if not math.isfinite(cmd):
-            raise ValueError(f"controller returned a non-finite command {cmd}")
+        tick = control.step(sim, agent_cmd, row=row_state(info), alarm=alarm, frame=obs[OBS_IMAGE])
+        if not math.isfinite(tick.command):
+            raise ValueError(f"controller returned a non-finite command {tick.command}")
         if on_tick is not None:
-            on_tick(Tick(float(info["time"]), obs[OBS_IMAGE], obs[OBS_STATE], cmd,
-                         PILOT if pilot_flying else AGENT, pilot_cmd))
-        xy.append((float(env.sim.data.qpos[0]), float(env.sim.data.qpos[1])))  # type: ignore[union-attr]
-        flown.append(pilot_flying)
-        commands.append(cmd)
-        image = obs[OBS_IMAGE]  # this tick's frame (the env renders a new array every step)
-        obs, _, terminated, truncated, info = env.step(np.array([cmd], dtype=np.float32))
+            on_tick(Tick(float(info["time"]), obs[OBS_IMAGE], obs[OBS_STATE], tick.command, tick.who,
+                         tick.pilot_command))
+        xy.append((float(sim.data.qpos[0]), float(sim.data.qpos[1])))
+        flown.append(tick.pilot)
+        commands.append(tick.command)
+        obs, _, terminated, truncated, info = env.step(np.array([tick.command], dtype=np.float32))
         furthest = max(furthest, float(info["progress"]))
         if terminated or truncated:
             break
+    takeovers = control.finish(sim, row_state(info))
     outcome = info.get("outcome", "timeout")
-    if outcome == "collision" and not pilot_flying:
-        fail.append(float(info["progress"]) - x_start)  # a collision while the agent flew
-        takeovers.append(Takeover(len(xy) - 1, fail[-1], (RULE_COLLISION,), np.array(image, copy=True)))
     return FlightLog(
         np.array(xy).reshape(-1, 2),
         np.array(flown, dtype=bool),
@@ -339,9 +334,9 @@ def fly(
         outcome,
         furthest - x_start,
         float(info["time"]),
-        interventions,
+        control.takeovers,
         int(info["row"]),
-        fail,
+        [t.x_m for t in takeovers],
         takeovers,
-        alarms,
+        control.alarms,
     )

@@ -34,8 +34,13 @@ class ControlConfig:
     """Forward-speed error → acceleration, 1/s."""
     ki_vx: float = 1.0
     """Integral gain of the forward-speed loop, 1/s²."""
-    kp_vy: float = 1.0
-    """Lateral-velocity error → acceleration, 1/s. P only: a steady side force leaves a drift."""
+    kp_vy: float = 5.0
+    """Lateral-velocity error → acceleration, 1/s. The velocity follows the nose with a lag of
+    ≈ 1/kp_vy: at 1 /s (≈ 0.85 s with the drag) a 30° heading step carried the drone 0.1 m
+    further sideways and cost the pilot 3° more heading overshoot than at 5 /s (``docs/dagger.md``)."""
+    ki_vy: float = 3.0
+    """Integral gain of the lateral-velocity loop, 1/s²: a steady side force (the airframe's
+    imbalance, a wind) leaves no drift (P only, 0: a hover drifted up to 0.15 m/s)."""
     max_tilt: float = math.radians(25.0)
     """Largest commanded roll or pitch, rad."""
     kp_attitude: float = 7.0
@@ -51,6 +56,8 @@ class ControlConfig:
         for name in ("kp_height", "kp_vz", "kp_vx", "kp_vy", "kp_attitude", "kp_rate", "kp_yaw_rate"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.ki_vy < 0:
+            raise ValueError(f"ki_vy must be ≥ 0, got {self.ki_vy}")
         if not 0 < self.max_tilt < math.pi / 2:
             raise ValueError(f"max_tilt must be in (0, pi/2), got {self.max_tilt}")
 
@@ -91,7 +98,11 @@ class ControllerMemory:
     """Integrator state of the cascaded controller (reset at the start of a flight)."""
 
     int_vx: float = 0.0
+    """Integral of the forward-speed error, heading frame, m."""
     int_vz: float = 0.0
+    """Integral of the climb-rate error, m."""
+    int_vy: float = 0.0
+    """Integral of the lateral-velocity error, heading frame, m."""
 
 
 def allocation_matrix() -> np.ndarray:
@@ -152,7 +163,9 @@ def cascaded_control(
     ex = speed_ref - vx_h
     mem.int_vx = max(-2.0, min(2.0, mem.int_vx + ex * dt))
     ax = cfg.kp_vx * ex + cfg.ki_vx * mem.int_vx
-    ay = cfg.kp_vy * (lateral_ref - vy_h)
+    ey = lateral_ref - vy_h
+    mem.int_vy = max(-2.0, min(2.0, mem.int_vy + ey * dt))
+    ay = cfg.kp_vy * ey + cfg.ki_vy * mem.int_vy
     # Acceleration → attitude and collective thrust.
     g_az = max(0.3 * C.GRAVITY, C.GRAVITY + az)
     pitch_ref = max(-cfg.max_tilt, min(cfg.max_tilt, math.atan2(ax, g_az)))

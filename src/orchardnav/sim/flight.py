@@ -69,6 +69,10 @@ class OrchardSim:
         self.field = ObstacleField(spec)
         self._body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, C.DRONE_BODY)
         self._hull = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, C.DRONE_GEOM)
+        self._ground = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, C.GROUND_GEOM)
+        self.landing_gear = False
+        """Touching the ground is standing on it, not a collision (a vehicle on the ground, taking
+        off or landing); off, every contact of the hull is one."""
         self._cameras: dict[tuple[int, int], FrontCamera] = {}
         self._memory = ControllerMemory()
         self._dist = Disturbances(DisturbanceConfig.off(), np.random.default_rng(0))
@@ -127,6 +131,7 @@ class OrchardSim:
         self._dist = Disturbances(self.cfg.disturbances.for_weather(self.spec.weather), rng)
         self.time = 0.0
         self.collided = False
+        self.landing_gear = False
         self.last_command = 0.0
 
     def enter_lane(self, lane: int, direction: int = 1) -> None:
@@ -150,8 +155,22 @@ class OrchardSim:
         for i in range(d.ncon):
             c = d.contact[i]
             if c.geom1 == self._hull or c.geom2 == self._hull:
+                if self.landing_gear and self._ground in (c.geom1, c.geom2):
+                    continue
                 return True
         return False
+
+    def rest_on_ground(self) -> None:
+        """Put the drone on the ground where it is, level, still and motors at hover thrust (so a
+        take-off starts from rest); `landing_gear` on."""
+        d = self.data
+        yaw = quat_to_euler(d.qpos[3:7])[2]
+        d.qpos[2] = C.COLLISION_HALF_HEIGHT
+        d.qpos[3:7] = euler_to_quat(0.0, 0.0, yaw)
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, d)
+        self._memory = ControllerMemory()
+        self.landing_gear = True
 
     def step(self, command: float) -> None:
         """Fly one control tick with the yaw-rate ``command`` in [-1, 1] (clipped), holding the
@@ -203,7 +222,8 @@ class OrchardSim:
     def row_state(self) -> RowState:
         """Privileged geometry now (for the pilot and for metrics), in the lane's direction."""
         s = self.drone_state()
-        return row_state(self.field, self.lane_y, s.pos, float(s.rpy[2]), self.collided, self.direction)
+        return row_state(self.field, self.lane_y, s.pos, float(s.rpy[2]), self.collided, self.direction,
+                         s.vel_world, float(s.rate_body[2]))
 
     def lane_view(self, behind: float = 2.0, ahead: float = 12.0) -> LaneView:
         """The drone and the obstacles near it as if the lane were flown towards +x (`LaneView`)."""

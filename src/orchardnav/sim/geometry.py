@@ -28,6 +28,9 @@ class RowState:
         clearance: distance from the drone's disc to the nearest obstacle, m (≤ 0 touching).
         left_margin: free space on the left at the drone's x, m; right_margin likewise.
         collided: the drone touched a tree or the ground this tick.
+        path_clearance: the least clearance of the drone's disc along the path it will fly if
+            it keeps its speed and turn (`path_clearance`) over `PATH_HORIZON_S`, m (``inf``:
+            not computed, or no obstacle near): what a watching person anticipates.
     """
 
     progress: float
@@ -38,6 +41,7 @@ class RowState:
     left_margin: float
     right_margin: float
     collided: bool
+    path_clearance: float = math.inf
 
     def as_dict(self) -> dict[str, float | bool]:
         """Plain values for ``info`` dicts and logs."""
@@ -175,6 +179,38 @@ def obstacle_ahead(
     return float(max(0.0, along.min()))
 
 
+PATH_HORIZON_S = 2.0
+"""How far ahead a watching pilot sees the drone's path, s."""
+PATH_STEP_S = 0.1
+"""The predicted path's sampling, s."""
+
+
+def predicted_path(pos: np.ndarray, vel_world: np.ndarray, yaw_rate: float,
+                   horizon_s: float = PATH_HORIZON_S, step_s: float = PATH_STEP_S) -> np.ndarray:
+    """(N, 2) world x, y, m, of a drone at ``pos`` (3,) m moving at ``vel_world`` (3,) m/s and
+    turning at ``yaw_rate`` rad/s (+ left), its course turning with it, at ``step_s`` steps up
+    to ``horizon_s`` (the first point: now)."""
+    t = np.arange(0.0, horizon_s + 1e-9, step_s)
+    vx, vy = float(vel_world[0]), float(vel_world[1])
+    speed, course = math.hypot(vx, vy), math.atan2(vy, vx)
+    if abs(yaw_rate) < 1e-6:
+        dx, dy = speed * t * math.cos(course), speed * t * math.sin(course)
+    else:
+        r = speed / yaw_rate
+        dx = r * (np.sin(course + yaw_rate * t) - math.sin(course))
+        dy = r * (math.cos(course) - np.cos(course + yaw_rate * t))
+    return np.stack([float(pos[0]) + dx, float(pos[1]) + dy], axis=1)
+
+
+def path_clearance(circles: np.ndarray, path: np.ndarray, radius: float = C.COLLISION_RADIUS) -> float:
+    """The least distance from the drone's disc to an obstacle circle along ``path`` (N, 2), m
+    (inf: none near; ≤ 0: the path runs into one)."""
+    if not len(circles) or not len(path):
+        return math.inf
+    d = np.hypot(circles[None, :, 0] - path[:, None, 0], circles[None, :, 1] - path[:, None, 1])
+    return float((d - circles[None, :, 2] - radius).min())
+
+
 def clearance(circles: np.ndarray, pos: np.ndarray, radius: float = C.COLLISION_RADIUS) -> float:
     """Distance from the drone's disc to the nearest obstacle circle, m (inf: none near)."""
     if not len(circles):
@@ -225,12 +261,15 @@ def lane_view(field: ObstacleField, lane_y: float, pos: np.ndarray, vel_world: n
 
 
 def row_state(field: ObstacleField, lane_y: float, pos: np.ndarray, yaw: float, collided: bool,
-              direction: int = 1) -> RowState:
+              direction: int = 1, vel_world: np.ndarray | None = None, yaw_rate: float = 0.0) -> RowState:
     """The privileged geometry of a drone at ``pos`` (3,) world ENU with heading ``yaw`` (rad),
     flying lane ``lane_y`` towards +x (``direction`` 1) or −x (−1; in its `LaneView`, so
-    ``progress`` counts from the row's far end)."""
-    view = lane_view(field, lane_y, pos, np.zeros(3), yaw, direction)
+    ``progress`` counts from the row's far end); with ``vel_world`` (3,) m/s and ``yaw_rate``
+    (rad/s, + left), the clearance along its predicted path too."""
+    view = lane_view(field, lane_y, pos, np.zeros(3) if vel_world is None else vel_world, yaw, direction)
     pos, yaw, circles = view.pos, view.yaw, view.circles
+    ahead = math.inf if vel_world is None else path_clearance(circles, predicted_path(pos, view.vel_world,
+                                                                                      yaw_rate))
     right, left = corridor_bounds(circles, float(pos[0]), lane_y, field.spec.row_spacing / 2)
     return RowState(
         progress=float(pos[0]),
@@ -241,4 +280,5 @@ def row_state(field: ObstacleField, lane_y: float, pos: np.ndarray, yaw: float, 
         left_margin=left - float(pos[1]),
         right_margin=float(pos[1]) - right,
         collided=collided,
+        path_clearance=ahead,
     )

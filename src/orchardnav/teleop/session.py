@@ -34,12 +34,12 @@ from orchardnav.controller import Controller
 from orchardnav.data.recorder import Recorder
 from orchardnav.data.schema import EpisodeMeta
 from orchardnav.errors import OrchardNavError
-from orchardnav.keys import AGENT, OBS_IMAGE, OBS_STATE, PILOT
+from orchardnav.keys import OBS_IMAGE, OBS_STATE
 from orchardnav.pacing import Pacer
 from orchardnav.pilot.fit import ROW_COLUMNS
 from orchardnav.pilot.human import GamepadMap, HumanPilot, PilotInput
-from orchardnav.pilot.intervention import RULE_COLLISION, InterventionConfig, unsafe_reasons
-from orchardnav.pilot.shared_control import FlightLog, PilotConfig, SimulatedPilot, Takeover, row_state
+from orchardnav.pilot.shared_control import FlightLog, PilotConfig, SimulatedPilot, row_state
+from orchardnav.pilot.step import SharedControl
 from orchardnav.sim.config import SimConfig
 from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.teleop.devices import (
@@ -218,19 +218,27 @@ def fly_row(
         ``row``, ``outcome`` (``complete``, ``collision``, ``timeout``, ``restarted``, ``quit``,
         ``stopped``), ``distance_m``, ``time_s`` (flight time), ``ticks``, ``pilot_ticks``,
         ``takeovers``, ``reactions_s``, ``reaction_mean_s``, ``realtime_factor`` (whole flight;
-        None unpaced), ``frames``, ``paused_frames``, ``episode`` (its id, or None), and ``log``:
-        the flight as a `pilot.shared_control.FlightLog` (per-tick track, who flew, commands, each
-        take-over with the rules that held then and its frame), as a simulated flight gives it.
+        None unpaced), ``frames``, ``paused_frames``, ``episode`` (its id, or None),
+        ``takeover_records`` (`pilot.step.Takeover.as_dict` of each take-over and of a collision
+        while the policy flew: time, place, the rules that held then, how long they had held,
+        the hand-back), and ``log``: the flight as a `pilot.shared_control.FlightLog` (per-tick
+        track, who flew, commands, each take-over with its frame), as a simulated flight gives it.
+        Who flies is decided by `pilot.step.SharedControl`, the person's toggle (or the simulated
+        pilot) deciding; ``reactions_s`` are the person's stick reactions after each take-over
+        (`HumanPilot`), the records' ``reaction_s`` how long the rules had held before it.
     """
     human = pilot if isinstance(pilot, HumanPilot) else None
     if human is not None and human.shared != (controller is not None):
         raise OrchardNavError("fly_row: a HumanPilot is shared exactly when a controller flies")
     if recorder is not None and meta is None:
         raise OrchardNavError("fly_row: recording needs the episode's meta")
+    control = SharedControl(None if human is not None else pilot, shared=controller is not None)
     obs, info = env.reset(seed=seed, options=options)
     sim = env.sim
     assert sim is not None
-    pilot.reset()
+    control.reset()
+    if human is not None:
+        human.reset()
     if controller is not None:
         controller.reset()
     window.show_row(sim.spec, sim.lane)
@@ -242,13 +250,11 @@ def fly_row(
     x_start = furthest = float(info["progress"])
     flying = controller is None
     command, stick = 0.0, math.nan
-    takeovers_sim = 0
     ticks = pilot_ticks = frames = paused_frames = 0
     trail: list[tuple[float, float, bool]] = []
     xy: list[tuple[float, float]] = []
     flown_by: list[bool] = []
     flown: list[float] = []
-    failures: list[Takeover] = []
     paused, outcome = False, ""
     alerts: list[str] = []
     last_draw = -math.inf
@@ -256,7 +262,7 @@ def fly_row(
     def draw(banner: str = "") -> None:
         nonlocal last_draw
         who, detail, binding, help_line = _labels(human is None, controller is not None, flying, reader)
-        n = human.takeovers if human is not None else takeovers_sim
+        n = control.takeovers
         status = [f"{env.conditions.preset} row {sim.lane}, {sim.spec.season}, {sim.spec.time_of_day}, "
                   f"{sim.spec.weather}",
                   f"t {sim.time:5.1f} s   {float(info['progress']) - x_start:5.1f} m   {sim.speed:g} m/s",
@@ -300,36 +306,24 @@ def fly_row(
             continue
         t = float(info["time"])
         reaction = math.nan
-        if human is not None:
-            reaction = human.update(inp, t)
-            flying = human.in_control
-            pilot_cmd = inp.yaw if flying else math.nan
-            stick = math.nan if flying or controller is None else inp.yaw
-        else:
-            assert isinstance(pilot, SimulatedPilot)
-            pilot_cmd = pilot.command(sim)
-            if controller is not None:
-                was = flying
-                flying = pilot.wants_control(info, sim.speed)
-                takeovers_sim += int(flying and not was)
-        if controller is None:  # a demonstration: the person's, or the simulated pilot's perturbed
-            command = pilot_cmd if human is not None else max(
-                -1.0, min(1.0, pilot_cmd + pilot.demo_perturbation(sim)))  # type: ignore[union-attr]
-        else:  # the agent sees every tick, the pilot's too (a memory), as in `fly`
+        agent_cmd = None
+        if controller is not None:  # the agent sees every tick, the pilot's too (a memory), as in `fly`
             agent_cmd = float(np.clip(controller.select_action(obs), -1.0, 1.0))
-            command = pilot_cmd if flying else agent_cmd
+        if human is not None:  # the person's toggle decides; the rules are recorded all the same
+            reaction = human.update(inp, t)
+            stick = math.nan if human.in_control or controller is None else inp.yaw
+            tick = control.step(sim, agent_cmd, row=row_state(info), person=human.in_control,
+                                person_command=inp.yaw, frame=obs[OBS_IMAGE])
+        else:  # the simulated pilot: a demonstration perturbed as in `fly`, or watching the policy
+            tick = control.step(sim, agent_cmd, row=row_state(info), frame=obs[OBS_IMAGE])
+        flying, command = tick.pilot, tick.command
         if not math.isfinite(command):
             raise OrchardNavError(f"the controller returned a non-finite command {command}")
         if recorder is not None:
-            recorder.append(Tick(t, obs[OBS_IMAGE], obs[OBS_STATE], command, PILOT if flying else AGENT,
-                                 pilot_cmd),
+            recorder.append(Tick(t, obs[OBS_IMAGE], obs[OBS_STATE], command, tick.who, tick.pilot_command),
                             extra={REACTION_S: reaction, **{c: float(info[c]) for c in ROW_COLUMNS}})
         if ticks % TRAIL_EVERY == 0:
             trail.append((float(sim.data.qpos[0]), float(sim.data.qpos[1]), flying))
-        if controller is not None and flying and flown_by and not flown_by[-1]:  # a take-over
-            reasons = unsafe_reasons(row_state(info), sim.speed, InterventionConfig())
-            failures.append(Takeover(ticks, float(info["progress"]) - x_start, reasons,
-                                     np.array(obs[OBS_IMAGE], copy=True)))
         xy.append((float(sim.data.qpos[0]), float(sim.data.qpos[1])))
         flown_by.append(flying)
         flown.append(command)
@@ -348,10 +342,8 @@ def fly_row(
             draw()
         clock.wait()
     realtime_factor = clock.overall
-    if outcome == "collision" and controller is not None and flown_by and not flown_by[-1]:
-        failures.append(Takeover(len(flown_by) - 1, float(info["progress"]) - x_start, (RULE_COLLISION,),
-                                 np.array(obs[OBS_IMAGE], copy=True)))  # the agent flew into it
-    takeovers = human.takeovers if human is not None else takeovers_sim
+    failures = control.finish(sim, row_state(info))  # with a collision while the agent flew
+    takeovers = control.takeovers
     mean_reaction = human.mean_reaction_s if human is not None else None
     distance = furthest - x_start
     summary: dict[str, Any] = {
@@ -361,6 +353,7 @@ def fly_row(
         "reaction_mean_s": None if mean_reaction is None else round(mean_reaction, 3),
         "realtime_factor": None if realtime_factor is None else round(realtime_factor, 3),
         "frames": frames, "paused_frames": paused_frames, "episode": episode,
+        "takeover_records": [f.as_dict() for f in failures],
         "log": FlightLog(np.array(xy, np.float64).reshape(-1, 2), np.array(flown_by, bool),
                          np.array(flown, np.float64), outcome, distance, float(info["time"]), takeovers,
                          int(info["row"]), [t.x_m for t in failures], failures),

@@ -2,11 +2,13 @@
 
 from orchardnav.world.conditions import FlightConditions
 from orchardnav.world.generate import OrchardOptions, make_orchard
+from orchardnav.world.lanes import LANE_CLEARANCE, lane_gaps
 from orchardnav.world.presets import PRESETS, SPECIES
 from orchardnav.world.spec import SEASONS, TIMES_OF_DAY, WEATHERS, OrchardSpec
 from orchardnav.world.topdown import Track, draw_map, save_map
 
 __all__ = [
+    "LANE_CLEARANCE",
     "PRESETS",
     "SEASONS",
     "SPECIES",
@@ -17,6 +19,7 @@ __all__ = [
     "OrchardSpec",
     "Track",
     "draw_map",
+    "lane_gaps",
     "make_orchard",
     "save_map",
 ]

@@ -12,11 +12,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from orchardnav.world.generate import OrchardOptions
+from orchardnav.world.lanes import HEIGHT_RANGE
+
+__all__ = ["FIELDS", "HEIGHT_RANGE", "SPEED_RANGE", "FlightConditions"]
 
 SPEED_RANGE = (0.0, 3.0)
 """Forward-speed setpoints accepted, m/s (exclusive of 0)."""
-HEIGHT_RANGE = (1.6, 2.0)
-"""Height setpoints accepted, m (paper, Sec. 4.1: the drone flies 1.6–2.0 m above the ground)."""
+# HEIGHT_RANGE (1.6–2.0 m, paper Sec. 4.1) lives in `world.lanes`: the generator keeps the lanes
+# open at exactly those heights.
 
 
 @dataclass(frozen=True)

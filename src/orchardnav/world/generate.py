@@ -1,14 +1,24 @@
-"""Procedural orchards: an `OrchardSpec` from a preset, season, time of day, weather and seed."""
+"""Procedural orchards: an `OrchardSpec` from a preset, season, time of day, weather and seed.
+
+World ENU, metres (`world.spec`). A row holds the whole tree spacings that fit in the length
+asked for (the preset's: the paper's rows, Sec. 3.4 and 4.1; see `ROW_FIT`). Once drawn, the
+trees are made to keep every lane open (`world.clearance` states the rule): at every flight
+height (1.6–2.0 m) the free gap across each lane, hull included and measured as the simulator
+measures it (`world.lanes`), is at least ``min_gap`` (`LANE_CLEARANCE`, 1.6 m, by default), and
+without the protruding branches a drone on the lane's centre line has the pilot's 0.5 m side
+take-over margin to each side.
+"""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from orchardnav.errors import OrchardNavError
+from orchardnav.world.clearance import open_lanes
+from orchardnav.world.lanes import LANE_CLEARANCE
 from orchardnav.world.presets import PRESETS, SPECIES
 from orchardnav.world.spec import (
     SEASONS,
@@ -23,6 +33,11 @@ from orchardnav.world.spec import (
 )
 
 # Canopy size by season: dense foliage in late spring, bare trees in winter (paper, Sec. 4.1).
+ROW_FIT = 0.02
+"""A row holds every whole tree spacing that fits in its length, one short by less than this
+fraction of a spacing counted in: the paper's rows are whole 20 ft and 15 ft spacings (500 ft is
+25 of 20 ft), which the presets round to the centimetre (152.4 m is 24.98 of 6.10 m)."""
+
 _SEASON_CANOPY_SCALE = {"spring": 1.1, "summer": 1.0, "autumn": 0.95, "winter": 0.0}
 # Sun elevation (deg) and azimuth of the light's travel (deg from +x, counter-clockwise).
 _SUN = {"morning": (22.0, 170.0), "noon": (65.0, 95.0), "afternoon": (28.0, 15.0)}
@@ -42,7 +57,8 @@ class OrchardOptions:
         missing_rate: probability that a tree is missing, in [0, 1).
         protrude_rate: expected protruding branches per tree, ≥ 0.
         n_tree_rows: tree rows in the block (≥ 3); ``None`` takes the preset's.
-        row_length: m; ``None`` takes the preset's.
+        row_length: m, planted as the whole tree spacings that fit (`ROW_FIT`; at least one);
+            ``None`` takes the preset's (the paper's rows).
     """
 
     preset: str = "mixed"
@@ -54,9 +70,11 @@ class OrchardOptions:
     protrude_rate: float | None = None
     n_tree_rows: int | None = None
     row_length: float | None = None
-    min_gap: float = 1.5
-    """Narrowest free width left in a lane at flight height, m: protruding branches are cut back
-    so a skilled pilot can always pass (the drone's hull is 0.6 m across)."""
+    min_gap: float = LANE_CLEARANCE
+    """Narrowest free gap left in every lane at flight heights, m, hull included, as the simulator
+    measures it (`world.clearance` states the rule): canopies are narrowed and protruding branches
+    cut back to keep it. The default, 1.6 m, is the hull's 0.6 m and the pilot's 0.5 m side
+    take-over margin on each side; at most half the row spacing."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -73,8 +91,12 @@ class OrchardOptions:
             raise OrchardNavError(f"protrude_rate must be ≥ 0, got {self.protrude_rate}")
         if self.n_tree_rows is not None and self.n_tree_rows < 3:
             raise OrchardNavError(f"n_tree_rows must be ≥ 3, got {self.n_tree_rows}")
-        if self.min_gap < 0.0:
-            raise OrchardNavError(f"min_gap must be ≥ 0 m, got {self.min_gap}")
+        half = PRESETS[self.preset].row_spacing / 2
+        if not 0.0 <= self.min_gap <= half:
+            raise OrchardNavError(
+                f"min_gap must be in [0, {half:g}] m (half the {self.preset} rows' spacing), "
+                f"got {self.min_gap}"
+            )
         if self.row_length is not None and self.row_length <= 5.0:
             raise OrchardNavError(f"row_length must be > 5 m, got {self.row_length}")
 
@@ -225,50 +247,6 @@ def _tree(
     )
 
 
-def _inner_edge(trees: list[Tree], row: int, x: float, side: float) -> float | None:
-    """World y of the lane-side canopy edge of tree row ``row`` near ``x`` (None if no canopy).
-
-    ``side`` is the direction (±1 in y) from that row towards the lane.
-    """
-    edges = [
-        c.center[1] + side * c.radii[1]
-        for t in trees
-        if t.row == row
-        for c in t.canopies
-        if abs(c.center[0] - x) < c.radii[0] + 0.6
-    ]
-    if not edges:
-        return None
-    return max(edges) if side > 0 else min(edges)
-
-
-def _keep_lanes_open(trees: list[Tree], row_spacing: float, min_gap: float) -> list[Tree]:
-    """Cut back protruding branches (and their leaf tufts) that would close a lane."""
-    out = list(trees)
-    for k, tree in enumerate(out):
-        if not any(b.protruding for b in tree.branches):
-            continue
-        branches, canopies = list(tree.branches), list(tree.canopies)
-        for j, b in enumerate(branches):
-            if not b.protruding:
-                continue
-            side = 1.0 if b.end[1] > tree.base[1] else -1.0
-            edge = _inner_edge(out, tree.row + int(side), b.end[0], -side)
-            if edge is None:
-                edge = tree.base[1] + side * row_spacing
-            tuft = next((i for i, c in enumerate(canopies) if c.center == b.end), None)
-            tuft_r = canopies[tuft].radii[1] if tuft is not None else 0.0
-            limit = edge - side * (min_gap + tuft_r)
-            if side * (b.end[1] - limit) <= 0:
-                continue
-            end = (b.end[0], _r(limit), b.end[2])
-            branches[j] = Branch(b.start, end, b.radius, True)
-            if tuft is not None:
-                canopies[tuft] = Canopy(end, canopies[tuft].radii, canopies[tuft].rgba)
-        out[k] = dataclasses.replace(tree, branches=tuple(branches), canopies=tuple(canopies))
-    return out
-
-
 def make_orchard(options: OrchardOptions | None = None, **kwargs: object) -> OrchardSpec:
     """Build an orchard from ``options`` (or the same fields as keyword arguments).
 
@@ -282,7 +260,7 @@ def make_orchard(options: OrchardOptions | None = None, **kwargs: object) -> Orc
     n_rows = opts.n_tree_rows or preset.n_tree_rows
     length = opts.row_length or preset.row_length
     rng = np.random.default_rng(opts.seed)
-    n_trees = int(math.floor(length / preset.tree_spacing)) + 1
+    n_trees = max(1, math.floor(length / preset.tree_spacing + ROW_FIT)) + 1
     trees: list[Tree] = []
     for row in range(n_rows):
         for i in range(n_trees):
@@ -294,7 +272,7 @@ def make_orchard(options: OrchardOptions | None = None, **kwargs: object) -> Orc
             trees.append(
                 _tree(rng, row, i, x, y, species, preset.size_scale, season, protrude, preset.protrude_reach)
             )
-    trees = _keep_lanes_open(trees, preset.row_spacing, opts.min_gap)
+    trees = open_lanes(trees, preset.row_spacing, n_rows, opts.min_gap)
     return OrchardSpec(
         preset=opts.preset,
         season=season,
