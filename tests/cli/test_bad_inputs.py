@@ -5,7 +5,8 @@ process, through `orchardnav.cli.main.run` (what ``python -m orchardnav.cli.main
 rows go through a real subprocess too, `test_the_installed_command_says_the_same`). The call must
 exit with code 2, print exactly one line on stderr that names the thing at fault (the path, flag
 or field), raise nothing (no traceback), and leave the folder's file tree (names, sizes,
-modification times) as it was.
+modification times) as it was. A row's inputs (run folders, datasets, config files) are made inside
+that folder, so the check covers them too: a refusal writes nothing into an input either.
 """
 
 from __future__ import annotations
@@ -208,11 +209,21 @@ CASES = [
     case(f"{EXPERT} --speed -1", ("--speed",), timeout_s=30),
     case(f"{EXPERT},apple", ("apple",), timeout_s=30),
     case(f"{EXPERT} --out f.txt", ("f.txt",), text("f.txt", "hi"), timeout_s=30),
+    case("sim expert --row 999 --out d", ("--row 999", "rows 0 to 7")),
+    case("sim expert --presets walnut --row 8 --out d", ("--row 8", "walnut")),
+    # mission
+    case("mission fly --controller run --out o # no --row-end", ("--row-end", "mission fly --help"), RUN),
     # eval
     case("eval ttest nope.json m.json", ("nope.json",), text("m.json", "{}")),
     case("eval ttest bad.json m.json", ("bad.json",), both(text("bad.json", "{nope"), text("m.json", "{}"))),
     case("eval ttest m.json m.json", ("m.json", "rollouts"), text("m.json", '{"a": 1}')),
     case("eval fly --controller run --out o --address auto", ("--address", "--backend ray"), RUN),
+    case("eval fly --controller run --out o --rows 999", ("--rows 999", "rows 0 to 7"), RUN),
+    case("eval fly --controller run --out o --preset walnut --rows 3,40", ("--rows 40", "walnut"), RUN),
+    case("eval fly --controller run --out o --workers 1000", ("--workers 1000", "at most 2"), RUN),
+    case("eval fly --controller run --out o --workers many", ("--workers", "integer"), RUN),
+    case("eval fly --controller nope --out o", ("nope",)),
+    case("eval fly --controller nope.onnx --out o", ("--controller", "nope.onnx")),
     case("eval seeds --workdir w --profile tiny --backend nope", ("backend", "nope")),
     # dagger (its refusals live in imitation/loop.py)
     case(f"{DAGGER} --workdir w --workers 0", ("workers",), timeout_s=60),
@@ -235,10 +246,19 @@ CASES = [
     case("export run out.pt", ("out.pt", ".onnx"), RUN),
     case("export run nowhere/out.onnx", ("nowhere",), RUN),
     case("export run out.onnx --frame-size 48", ("--frame-size", "48"), RUN),
+    case("export run out.onnx --frame-size 99999x99999", ("--frame-size", "8 to 4096 px"), RUN),
+    case("export run out.onnx --frame-size 4x640", ("--frame-size", "8 to 4096 px"), RUN),
+    case("export run out.onnx # already there", ("out.onnx", "--force"), both(RUN, text("out.onnx", "old"))),
     case("export run out.onnx --int8", ("--int8", "--calibration"), RUN),
     case("export run out.onnx --check nope", ("--check", "nope"), RUN),
     case("export run out.onnx # ross2013 has no ONNX form", ("ross2013",),
          lambda d: controller_run(d / "run", "ross2013")),
+    case("bench estimate --train l.json --rollout l.json # a list, not an object",
+         ("--train", "l.json", "JSON object"), text("l.json", "[1, 2]\n")),
+    case("bench estimate --train t.json --rollout l.json # the rollout's a list",
+         ("--rollout", "l.json", "JSON object"),
+         both(text("l.json", "[1, 2]\n"), text("t.json", '{"image_size": 128, "vae_channels": '
+                                                          '[32, 64, 128, 256, 512]}\n'))),
     case("bench latency --run apple=run", ("apple",), RUN),
     case("bench latency --run vae=nope", ("--run", "nope")),
     case("bench rollout --flights 0", ("--flights",)),
@@ -342,3 +362,18 @@ def test_force_overwrites_what_a_plain_call_refuses(tmp_path: Path) -> None:
     assert png.read_bytes() == b"old"
     res = runner.invoke(app, ["world", "map", str(spec), str(png), "--force"])
     assert res.exit_code == 0 and png.read_bytes() != b"old"
+
+
+def test_export_refuses_to_overwrite_without_force(tmp_path: Path, monkeypatch, capsys) -> None:
+    pytest.importorskip("onnxruntime")
+    from orchardnav.cli.main import run
+
+    controller_run(tmp_path / "run")
+    monkeypatch.chdir(tmp_path)
+    args = ["export", "run", "o.onnx", "--frame-size", "32x32"]
+    assert run(args) == 0
+    first = (tmp_path / "o.onnx").stat().st_mtime_ns
+    assert run(args) == 2 and "--force" in capsys.readouterr().err
+    assert (tmp_path / "o.onnx").stat().st_mtime_ns == first
+    assert run([*args, "--force"]) == 0
+    assert (tmp_path / "o.onnx").stat().st_mtime_ns > first

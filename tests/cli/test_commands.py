@@ -154,7 +154,7 @@ def test_bench_rollout_with_a_controller_on_each_runtime(tiny_workdir, tmp_path)
                                 "--controller", str(policy), "--runtime", runtime, "--no-record"))
         assert res["runtime"] == runtime and res["controller"] == str(policy.resolve())
         assert res["ticks_per_s"] > 0
-    assert (policy / "flight-32x32.onnx").is_file()
+    assert not list(policy.glob("*.onnx"))  # an input: its graph went into the flights' folder
     bad = runner.invoke(app, ["bench", "rollout", "--controller", str(policy), "--runtime", "tensorrt"])
     assert bad.exit_code != 0 and "runtime must be one of" in str(bad.exception or bad.output)
 
@@ -192,7 +192,8 @@ def test_every_command_has_help() -> None:
                  ["bench", "data"], ["bench", "train"], ["bench", "latency"], ["bench", "rollout"],
                  ["bench", "memory"], ["bench", "estimate"],
                  ["export"], ["fly"], ["sim", "serve"], ["sim", "fly"], ["monitor", "fit"],
-                 ["monitor", "assist"], ["eval", "gaps"], ["mission", "row-end"], ["mission", "fly"]):
+                 ["monitor", "assist"], ["eval", "gaps"], ["mission", "row-end"], ["mission", "fly"],
+                 ["signing", "make"], ["signing", "show"]):
         assert "Usage" in invoke(*args, "--help"), args
 
 

@@ -56,3 +56,16 @@ def test_ardupilot_setpoint_is_body_velocity_with_a_height_term():
 def test_a_nan_reaching_the_setpoint_is_refused():
     with pytest.raises(OrchardNavError, match="NaN"):
         get_autopilot("px4").setpoint(0.0, 0.6, -1.8, float("nan"), 0.0)
+
+
+def test_takeoff_params_px4_altitude_amsl_and_ardupilot_height_above_home():
+    """PX4 reads NAV_TAKEOFF param7 as AMSL (NaN: MIS_TAKEOFF_ALT); ArduPilot as the height above
+    home, where NaN would be no height at all."""
+    import math
+
+    px4 = get_autopilot("px4").takeoff_params(1.8, home_amsl=16.0)
+    assert px4[6] == pytest.approx(17.8) and all(math.isnan(v) for v in px4[3:6])
+    assert math.isnan(get_autopilot("px4").takeoff_params(1.8, home_amsl=None)[6])
+    assert get_autopilot("ardupilot").takeoff_params(1.8, home_amsl=None) == (0, 0, 0, 0, 0, 0, 1.8)
+    with pytest.raises(OrchardNavError, match="take-off height"):
+        get_autopilot("ardupilot").takeoff_params(math.nan, None)

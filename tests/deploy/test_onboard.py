@@ -139,8 +139,10 @@ def test_a_shared_control_flight_over_mavlink_is_recorded_and_trains_a_policy(ru
 
 
 def test_watchdogs_and_stops_over_mavlink(run):
-    """Camera stall → hold within 100 ms; heartbeat gone → no setpoints; Ctrl-C → handed back;
-    fly killed → the vehicle holds within COM_OF_LOSS_T."""
+    """Camera stall → hold within 100 ms; heartbeat gone → no setpoints, and none after it came
+    back while PX4's offboard-loss failsafe is pending (PX4 ≥ 1.14 would return to OFFBOARD by
+    itself on the first one); the pilot's choice of mode clears it; Ctrl-C → handed back; fly
+    killed → the vehicle holds within COM_OF_LOSS_T, and a restarted fly stays silent too."""
     served = Served(FlightConditions(row_length=30.0, speed=1.0), None)
     v = served.vehicle
     try:
@@ -164,9 +166,14 @@ def test_watchdogs_and_stops_over_mavlink(run):
         time.sleep(2.0)
         last = list(v.setpoint_log)[-1][0]
         assert last - gone <= 1.0 + 3 * TICK + 0.1
+        served.wait(lambda: v.state.mode == "POSCTL" and v.state.failsafe, 2, "PX4's fallback")
         v.faults.heartbeat_stopped = False
-        served.wait(lambda: list(v.setpoint_log)[-1][0] > gone + 2.0, 5, "streaming again")
-        assert v.state.mode == "POSCTL"  # no setpoints for COM_OF_LOSS_T: PX4's fallback held it
+        back = time.monotonic()
+        time.sleep(2.0)  # the link is back, the failsafe pending: still silent, still POSCTL
+        assert list(v.setpoint_log)[-1][0] < back and v.state.mode == "POSCTL"
+        v.request_mode("POSCTL", time.monotonic())  # the pilot chooses a mode: cleared
+        served.wait(lambda: list(v.setpoint_log)[-1][0] > back + 2.0, 5, "streaming again")
+        assert v.state.mode == "POSCTL"
 
         # Ctrl-C: a clean stop that hands back (POSCTL before COM_OF_LOSS_T could do it)
         v.request_mode("OFFBOARD", time.monotonic())
@@ -176,12 +183,17 @@ def test_watchdogs_and_stops_over_mavlink(run):
         out, _ = proc.communicate(timeout=20)
         assert proc.returncode == 0, out
         assert "handed back" in out and _summary(out)["outcome"] == "stopped"
+        assert "failsafe pending" in out and "the policy flies" in out
         assert v.state.mode == "POSCTL"
-        assert not any("Offboard lost" in line for t, line in served.lines if t > gone + 2.0)
+        assert not any("Offboard lost" in line for t, line in served.lines if t > back + 2.0)
 
-        # fly killed mid-row: the vehicle holds within COM_OF_LOSS_T
+        # fly restarted mid-air: it streams but never asks for OFFBOARD; the pilot hands over
         proc = served.fly(run, "--speed", "0")
-        served.wait(lambda: v.state.mode == "OFFBOARD", 45, "OFFBOARD again")
+        served.wait(lambda: len(v.setpoint_log) and list(v.setpoint_log)[-1][0] > time.monotonic() - 0.2,
+                    45, "streaming from the new fly")
+        time.sleep(2.5)
+        assert v.state.mode == "POSCTL"
+        v.request_mode("OFFBOARD", time.monotonic())
         time.sleep(0.5)
         proc.kill()
         killed = time.monotonic()
@@ -192,6 +204,14 @@ def test_watchdogs_and_stops_over_mavlink(run):
         time.sleep(1.5)
         speed = float(np.hypot(*v.sim.drone_state().vel_world[:2]))
         assert speed < 0.2 and not math.isnan(speed)
+
+        # and restarted once more with the failsafe pending: not one setpoint, so PX4 cannot
+        # return to OFFBOARD by itself
+        proc = served.fly(run, "--speed", "0", "--max-time", "4")
+        out, _ = proc.communicate(timeout=40)
+        assert proc.returncode == 0, out
+        assert v.state.mode == "POSCTL" and _summary(out)["silent_ticks"] > 60, out
+        assert not [t for t, *_ in list(v.setpoint_log) if t > killed + 1.0]
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -270,13 +290,15 @@ def test_above_the_second_threshold_the_drone_holds_and_the_ground_station_is_to
 
 @pytest.mark.parametrize(("args", "match"), [
     (["--connect", "localhost"], "is not one of"),
+    (["--speed", "1e9"], "speed must be in 0–3 m/s"),
+    (["--min-height", "0"], "min_height must be"),
     (["--camera", "/no/such/video.mp4"], "/no/such/video.mp4"),
     (["--controller", "{tmp}"], "not a training run"),
     (["--autopilot", "betaflight"], "unknown autopilot"),
 ])
 def test_bad_input_is_one_line(run, tmp_path, args, match):
     base = {"--connect": "udpin://127.0.0.1:1", "--camera": "orchardnav://127.0.0.1:1",
-            "--controller": str(run), "--autopilot": "px4"}
+            "--controller": str(run), "--autopilot": "px4", "--speed": "0.6", "--min-height": "1.0"}
     base[args[0]] = args[1].replace("{tmp}", str(tmp_path))
     res = CliRunner().invoke(app, ["fly", *[x for kv in base.items() for x in kv]])
     assert res.exit_code != 0
@@ -332,3 +354,78 @@ def test_a_mission_over_mavlink_flies_a_lane_turns_by_position_setpoints_and_fli
     x, y = float(v.sim.data.qpos[0]), float(v.sim.data.qpos[1])
     half = v.sim.spec.row_spacing / 2  # lane 2 flown back past its first tree (straight on: no pilot steers)
     assert x < 0.0 and abs(y - v.sim.spec.lane_center_y(2)) < half
+
+
+def test_max_time_bounds_the_wait_for_the_first_heartbeat(run):
+    port = _free_port()
+    cmd = [sys.executable, "-m", "orchardnav.cli.main", "fly", "--connect", f"udpin://127.0.0.1:{port}",
+           "--camera", "orchardnav://127.0.0.1:1", "--controller", str(run), "--max-time", "1"]
+    t0 = time.monotonic()
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "no HEARTBEAT in 1 s" in res.stderr.strip().splitlines()[-1], res.stderr
+    assert time.monotonic() - t0 < 30  # the import is most of it; the default wait is 10 s
+
+
+def test_fly_started_before_take_off_holds_the_height_the_pilot_hands_over_at_never_the_ground(run):
+    """The HG-DAgger workflow: ``fly`` runs while the pilot arms and takes off. The loop asks for
+    OFFBOARD only in the air above --min-height (PX4 would hold a ground-height setpoint in
+    OFFBOARD), and the held height is the one at the hand-over. The first request is answered
+    TEMPORARILY_REJECTED while the local position is invalid (PX4: offboard needs it): the loop
+    says why, asks again, and is granted once the estimate is back."""
+    served = Served(FlightConditions(row_length=30.0), None)
+    v = served.vehicle
+
+    def until() -> None:
+        served.wait(lambda: len(v.setpoint_log) > 30, 45, "setpoints before take-off")
+        time.sleep(2.5)  # streamed > 1.5 s on the ground: the loop must not ask for OFFBOARD
+        assert v.state.mode == "AUTO.LOITER"
+        assert all(abs(sp[1]) < 1e-6 for sp in list(v.setpoint_log))  # holds only
+        v.faults.position_invalid = True
+        v._command(400, [1.0] + [0.0] * 6, time.monotonic())  # the pilot arms: refused (no position)
+        v.faults.position_invalid = False
+        assert v._command(400, [1.0] + [0.0] * 6, time.monotonic()) == 0
+        assert v.take_off(16.0 + 1.7) == 0  # the pilot takes off to 1.7 m
+        served.wait(lambda: v.state.mode == "AUTO.LOITER" and v.state.in_air, 20, "the take-off")
+        v.faults.position_invalid = True  # the estimate drops out just as the loop asks
+        served.wait(lambda: any("OFFBOARD not available" in line for _, line in served.lines), 10,
+                    "a rejected OFFBOARD")
+        time.sleep(0.5)
+        v.faults.position_invalid = False
+        served.wait(lambda: v.state.mode == "OFFBOARD", 10, "OFFBOARD granted on a later try")
+        time.sleep(3.0)
+
+    out = _fly_until(served, until, run, "--min-height", "1.2")
+    assert "TEMPORARILY_REJECTED" in out and "no local position" in out and "OFFBOARD accepted" in out, out
+    held = float(out.split("the policy flies, holding ")[1].split(" m")[0])
+    assert held == pytest.approx(1.7, abs=0.15)
+    assert float(v.sim.data.qpos[2]) == pytest.approx(1.7, abs=0.2)
+    assert _summary(out)["engage"] == "accepted"
+
+
+def test_with_an_rc_switch_a_stale_rc_channels_records_no_tick(run, tmp_path):
+    """With --rc-channel the switch labels every tick, so RC_CHANNELS is asked for (PX4 streams it
+    in onboard mode; the loop requests it) and while it is stale no tick is recorded: the policy's
+    own flying is never recorded under a label nobody read."""
+    served = Served(FlightConditions(row_length=30.0), None)
+    v = served.vehicle
+    window = []
+
+    def until() -> None:
+        served.wait(lambda: v.state.mode == "OFFBOARD", 45, "OFFBOARD")
+        time.sleep(1.5)
+        v.faults.rc_lost = True
+        window.append(time.monotonic())
+        time.sleep(2.0)
+        window.append(time.monotonic())
+        v.faults.rc_lost = False
+        time.sleep(1.5)
+
+    out = _fly_until(served, until, run, "--arm", "--rc-channel", "7", "--record", str(tmp_path / "ds"))
+    assert "RC_CHANNELS stale" in out
+    assert v.intervals[65] == pytest.approx(1 / 30, abs=1e-6)  # requested at the loop's rate
+    ds = FlightDataset(tmp_path / "ds")
+    stamps = np.asarray(ds.episode_ticks(ds.episodes[0].id)["timestamp"])
+    lost, back = window
+    assert ((stamps > lost + 0.6) & (stamps < back)).sum() == 0  # 0.5 s RC timeout, + a tick or two
+    assert (stamps < lost).sum() > 5 and (stamps > back + 0.2).sum() > 5  # recorded on each side
+    assert set(ds.episode_ticks(ds.episodes[0].id)["controlled_by"]) == {AGENT}

@@ -136,11 +136,14 @@ class Rig:
         """``MAV_CMD_SET_MESSAGE_INTERVAL``: a HEARTBEAT each tick, so the mode shows at once."""
         assert self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 1e6 * DT) == mav.MAV_RESULT_ACCEPTED
 
-    def take_off_in_offboard(self) -> None:
-        """Arm, one hover setpoint and OFFBOARD (MAVSDK's ``offboard.start()``): flying."""
+    def take_off_in_offboard(self, height: float = 1.8) -> None:
+        """Arm on the ground, one setpoint at ``height`` m and OFFBOARD (MAVSDK's
+        ``offboard.start()``), then that setpoint until the vehicle is there: flying."""
         assert self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
-        self.setpoint()
+        self.setpoint(z=-height)
         assert self.set_mode("OFFBOARD") == mav.MAV_RESULT_ACCEPTED
+        self.run_s(4.0, lambda: self.setpoint(z=-height))
+        assert abs(self.last["LOCAL_POSITION_NED"].z + height) < 0.15, "did not climb"
 
 
 def named(got: list[tuple[float, Any]], name: str) -> list[Any]:
@@ -259,11 +262,13 @@ def test_altitude_amsl_agrees_with_global_position_int(rig: Rig) -> None:
 
 
 def test_offboard_is_refused_until_a_setpoint_arrives(rig: Rig) -> None:
+    """PX4: a mode whose requirements fail now is TEMPORARILY_REJECTED (OFFBOARD: no setpoint
+    within COM_OF_LOSS_T), with a STATUSTEXT."""
     assert rig.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
-    assert rig.set_mode("OFFBOARD") == mav.MAV_RESULT_DENIED
-    rig.setpoint()
+    assert rig.set_mode("OFFBOARD") == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    rig.setpoint(z=-1.8)
     assert rig.set_mode("OFFBOARD") == mav.MAV_RESULT_ACCEPTED
-    heartbeats = named(rig.run_s(1.0, rig.setpoint), "HEARTBEAT")
+    heartbeats = named(rig.run_s(1.0, lambda: rig.setpoint(z=-1.8)), "HEARTBEAT")
     assert heartbeats and _mode(heartbeats[-1]) == "OFFBOARD"
     assert rig.last["EXTENDED_SYS_STATE"].landed_state == mav.MAV_LANDED_STATE_IN_AIR
 
@@ -404,3 +409,124 @@ def test_stopped_heartbeat_leaves_the_other_telemetry_flowing(rig: Rig) -> None:
     assert counts["ATTITUDE"] >= 50 and counts["LOCAL_POSITION_NED"] >= 50 and counts["SYS_STATUS"] >= 1
     rig.vehicle.faults.heartbeat_stopped = False
     assert named(rig.run_s(1.0), "HEARTBEAT")
+
+
+# -- PX4's rules (orchardnav.deploy.px4_rules) -------------------------------------------------
+
+
+def _set_param(rig: Rig, name: str, value: int) -> None:
+    rig.client.mav.param_set_send(*VEHICLE, name.encode(), _int32_as_float(value), mav.MAV_PARAM_TYPE_INT32)
+    rig._delivered()
+    rig.run(1)
+    assert rig.vehicle.params[name] == value
+
+
+def test_the_vehicle_starts_disarmed_on_the_ground_and_stays_there(rig: Rig) -> None:
+    rig.run_s(1.0)
+    assert rig.last["LOCAL_POSITION_NED"].z > -0.2 and not _armed(rig.last["HEARTBEAT"])
+    assert rig.last["EXTENDED_SYS_STATE"].landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+    assert rig.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    rig.run_s(1.0)  # armed in AUTO.LOITER on the ground: it holds there
+    assert rig.last["LOCAL_POSITION_NED"].z > -0.2 and not rig.vehicle.state.crashed
+
+
+@pytest.mark.parametrize(("param7", "height"), [(16.0 + 1.5, 1.5), (NAN, 1.8)])
+def test_takeoff_climbs_to_param7_amsl_or_mis_takeoff_alt_then_loiters(rig: Rig, param7: float,
+                                                                       height: float) -> None:
+    """PX4: MAV_CMD_NAV_TAKEOFF param7 is altitude AMSL (home 16 m here), NaN MIS_TAKEOFF_ALT (set
+    to the flight's height); AUTO.TAKEOFF ends in AUTO.LOITER at that altitude."""
+    rig.heartbeat_every_tick()
+    assert rig.command(mav.MAV_CMD_NAV_TAKEOFF) == mav.MAV_RESULT_TEMPORARILY_REJECTED  # disarmed
+    assert rig.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    result = rig.command(mav.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, param7)
+    assert result == mav.MAV_RESULT_ACCEPTED
+    modes = [_mode(hb) for hb in named(rig.run_s(5.0), "HEARTBEAT")]
+    assert modes[0] == "AUTO.TAKEOFF" and modes[-1] == "AUTO.LOITER"
+    assert rig.last["LOCAL_POSITION_NED"].z == pytest.approx(-height, abs=0.15)
+    assert rig.last["EXTENDED_SYS_STATE"].landed_state == mav.MAV_LANDED_STATE_IN_AIR
+
+
+def test_offboard_is_granted_while_disarmed_as_px4_allows_any_mode_change(rig: Rig) -> None:
+    rig.setpoint()
+    assert rig.set_mode("OFFBOARD") == mav.MAV_RESULT_ACCEPTED
+    assert not rig.vehicle.state.armed
+
+
+def test_without_a_valid_local_position_offboard_and_arming_are_temporarily_rejected(rig: Rig) -> None:
+    """PX4: the setpoint carries z, so offboard needs a valid local position estimate; the mode
+    change is answered TEMPORARILY_REJECTED with the reason in a STATUSTEXT."""
+    rig.vehicle.faults.position_invalid = True
+    assert rig.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    rig.setpoint()
+    assert rig.set_mode("OFFBOARD") == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    assert "no local position" in rig.last["STATUSTEXT"].text
+    rig.vehicle.faults.position_invalid = False
+    rig.setpoint()
+    assert rig.set_mode("OFFBOARD") == mav.MAV_RESULT_ACCEPTED
+
+
+def test_do_set_mode_without_the_custom_mode_flag_is_refused(rig: Rig) -> None:
+    """PX4 reads param2/param3 as its modes only with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in param1."""
+    rig.setpoint()
+    assert rig.command(mav.MAV_CMD_DO_SET_MODE, 0, 6, 0) == mav.MAV_RESULT_DENIED
+    assert rig.vehicle.state.mode == "AUTO.LOITER"
+
+
+@pytest.mark.parametrize(("action", "mode", "armed"), [
+    (0, "POSCTL", True), (1, "ALTCTL", True), (2, "MANUAL", True), (3, "AUTO.RTL", True),
+    (4, "AUTO.LAND", False), (5, "AUTO.LOITER", True), (6, "AUTO.LOITER", False), (7, "AUTO.LOITER", False),
+])
+def test_every_com_obl_rc_act_value_is_its_own_action(rig: Rig, action: int, mode: str, armed: bool) -> None:
+    """PX4's COM_OBL_RC_ACT: 0 Position, 1 Altitude, 2 Manual, 3 Return, 4 Land, 5 Hold,
+    6 Terminate, 7 Disarm (the last two stop the motors: in the air, a crash). While the fallback
+    holds, HEARTBEAT.system_status is CRITICAL."""
+    _set_param(rig, "COM_OBL_RC_ACT", action)
+    rig.heartbeat_every_tick()
+    rig.take_off_in_offboard()
+    got = rig.run_s(1.5)
+    hb = named(got, "HEARTBEAT")[-1]
+    assert (_mode(hb), _armed(hb)) == (mode, armed)
+    assert rig.vehicle.state.crashed is (action in (6, 7))
+    if armed:
+        assert hb.system_status == mav.MAV_STATE_CRITICAL
+
+
+def test_after_offboard_loss_px4_returns_to_offboard_on_setpoints_unless_the_pilot_chose(rig: Rig) -> None:
+    """PX4 ≥ 1.14: the user's intended mode stays OFFBOARD through the fallback (CURRENT_MODE) and the
+    fallback clears with its cause; a mode the pilot selects meanwhile becomes the intended one."""
+    from orchardnav.deploy.autopilot import px4_custom_mode
+
+    rig.heartbeat_every_tick()
+    rig.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 436, 1e6 * DT)
+    rig.take_off_in_offboard()
+    rig.run_s(1.5)
+    cur = rig.last["CURRENT_MODE"]
+    assert cur.custom_mode == px4_custom_mode("POSCTL")
+    assert cur.intended_custom_mode == px4_custom_mode("OFFBOARD")
+    got = rig.run_s(0.5, rig.setpoint)
+    assert _mode(named(got, "HEARTBEAT")[-1]) == "OFFBOARD"
+    assert named(got, "HEARTBEAT")[-1].system_status != mav.MAV_STATE_CRITICAL
+    rig.run_s(1.5)  # lost again; this time the pilot chooses POSCTL while it holds
+    assert rig.set_mode("POSCTL") == mav.MAV_RESULT_ACCEPTED
+    got = rig.run_s(1.0, rig.setpoint)
+    assert {_mode(hb) for hb in named(got, "HEARTBEAT")} == {"POSCTL"}
+    assert rig.last["CURRENT_MODE"].intended_custom_mode == px4_custom_mode("POSCTL")
+
+
+@pytest.mark.parametrize(("override", "mode", "taken"), [
+    (1, "AUTO.LOITER", True), (1, "OFFBOARD", False), (3, "OFFBOARD", True), (0, "AUTO.LOITER", False),
+])
+def test_com_rc_override_the_sticks_take_over_auto_modes_and_offboard_as_its_bits_say(
+        rig: Rig, override: int, mode: str, taken: bool) -> None:
+    """PX4's COM_RC_OVERRIDE (default 1): bit 0 the auto modes, bit 1 offboard; a stick moved past
+    COM_RC_STICK_OV (30 %) switches to POSCTL."""
+    _set_param(rig, "COM_RC_OVERRIDE", override)
+    rig.take_off_in_offboard()
+    if mode == "AUTO.LOITER":
+        assert rig.set_mode("AUTO.LOITER") == mav.MAV_RESULT_ACCEPTED
+    rig.vehicle.move_sticks(0.2, 0.0)  # within COM_RC_STICK_OV: nothing
+    rig.run(2, rig.setpoint)
+    assert rig.vehicle.state.mode == mode
+    rig.vehicle.move_sticks(0.5, 0.0)
+    rig.run(2, rig.setpoint)
+    assert rig.vehicle.state.mode == ("POSCTL" if taken else mode)

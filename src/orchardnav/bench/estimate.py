@@ -38,14 +38,20 @@ class MeasuredRates:
 
     @classmethod
     def from_bench(cls, train: dict[str, Any], rollout: dict[str, Any]) -> MeasuredRates:
-        """From the JSON of ``bench train`` and ``bench rollout``."""
-        try:
-            return cls(float(train["vae_images_per_s"]), float(train["vae_encode_images_per_s"]),
-                       float(train["policy_latents_samples_per_s"]), float(rollout["ticks_per_s"]))
-        except KeyError as exc:
-            raise OrchardNavError(
-                f"benchmark JSON lacks {exc.args[0]!r}: give the output of "
-                "`orchardnav bench train --json` and `orchardnav bench rollout --json`") from exc
+        """From the JSON of ``bench train`` and ``bench rollout``; a missing or non-numeric rate
+        is one error naming the benchmark and the key."""
+
+        def rate(doc: dict[str, Any], bench: str, key: str) -> float:
+            try:
+                return float(doc[key])
+            except (KeyError, TypeError, ValueError):
+                raise OrchardNavError(
+                    f"benchmark JSON lacks a number at {key!r}: give the output of "
+                    f"`orchardnav bench {bench} --json`") from None
+
+        return cls(rate(train, "train", "vae_images_per_s"), rate(train, "train", "vae_encode_images_per_s"),
+                   rate(train, "train", "policy_latents_samples_per_s"),
+                   rate(rollout, "rollout", "ticks_per_s"))
 
 
 def ticks_per_flight(profile: DaggerProfile) -> float:

@@ -13,7 +13,7 @@ from pathlib import Path
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.backend import Backend, as_backend
 from orchardnav.eval.rollout import FlightSpec, RolloutConfig, check_workers, run_flights
-from orchardnav.eval.runtime import flown_as
+from orchardnav.eval.runtime import GRAPHS_DIR, flown_as
 from orchardnav.imitation.profile import tiny_profile
 
 ROWS = (0, 1, 2, 3, 4, 5)
@@ -82,11 +82,12 @@ def bench_rollout(workers: int | None = None, backend: str = "local", flights: i
         run = str(Path(controller).resolve())
         if not Path(run).exists():
             raise OrchardNavError(f"{controller}: no such controller run folder or .onnx file")
-    start = time.perf_counter()
-    flown_as([run] if run else [], runtime, (image_size, image_size))  # the export, untimed
-    export = time.perf_counter() - start
     specs = bench_specs(flights, seed, run)
     with tempfile.TemporaryDirectory(prefix="orchardnav-bench-") as out:
+        start = time.perf_counter()
+        # the export, untimed: into the flights' folder, where run_flights finds it made
+        flown_as([run] if run else [], runtime, (image_size, image_size), Path(out) / GRAPHS_DIR)
+        export = time.perf_counter() - start
         start = time.perf_counter()
         results = run_flights(specs, cfg, Path(out), workers=chosen, progress=False)
         wall = time.perf_counter() - start

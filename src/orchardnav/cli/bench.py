@@ -93,11 +93,16 @@ def estimate(
 
 
 def read_json_line(path: Path, flag: str) -> dict:
-    """The last line of a benchmark's output, as JSON; a missing or broken file is one error."""
+    """The last line of a benchmark's output, a JSON object; a missing or broken file, or JSON
+    of another shape, is one error naming the file."""
     try:
-        return json.loads(path.read_text().strip().splitlines()[-1])
+        doc = json.loads(path.read_text().strip().splitlines()[-1])
     except (OSError, ValueError, IndexError) as exc:
         raise OrchardNavError(f"{flag} {path}: not a benchmark's JSON output ({exc})") from exc
+    if not isinstance(doc, dict):
+        raise OrchardNavError(f"{flag} {path}: expected a JSON object (a benchmark's --json line), "
+                              f"got a {type(doc).__name__}")
+    return doc
 
 
 @app.command("data")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import tempfile
 from pathlib import Path
 
@@ -24,17 +23,24 @@ def export(
                                               "closed-loop check (0: none)."),
     check_row_length: float = typer.Option(20.0, help="Row length of those flights, m."),
     workers: int | None = typer.Option(None, help="Processes for those flights (default: the cores)."),
+    force: bool = typer.Option(False, "--force", help="Overwrite OUT (and its -int8.onnx and .json) if "
+                                                      "they exist."),
 ) -> None:
     """Export a controller as one ONNX graph from the uint8 camera frame (and the state) to the
     command, resize and normalisation inside; checked against torch. --int8 adds a calibrated
     int8 file, its command error and a closed-loop check beside fp32. A report goes to OUT.json."""
     from orchardnav.cli.flags import frame_size
+    from orchardnav.data.schema import write_json_atomic
     from orchardnav.deploy.export import recorded_ticks
     from orchardnav.deploy.quantize import closed_loop_check, quantize_int8
     from orchardnav.models.onnx_export import export_onnx
     from orchardnav.world.conditions import FlightConditions
 
     hw = frame_size(frame)
+    int8_out = out.with_name(f"{out.stem}-int8.onnx")
+    written = [out, *([int8_out] if int8 else []), out.with_suffix(".json")]
+    if not force and (there := [str(p) for p in written if p.exists()]):
+        raise OrchardNavError(f"{', '.join(there)}: already there; pass --force to overwrite")
     if int8 and calibration is None:
         raise OrchardNavError("--int8 needs --calibration DATASET: recorded frames to set the int8 ranges")
     if check_flights < 0:
@@ -48,7 +54,6 @@ def export(
     typer.echo(f"{out}: fp32, max |ONNX − torch| {report['fp32']['check']['max_abs_diff']:.1e} "
                f"on {report['fp32']['check']['frames']} frames")
     if int8:
-        int8_out = out.with_name(f"{out.stem}-int8.onnx")
         report["int8"] = quantize_int8(out, int8_out, recorded_ticks(calibration, 128, hw, seed=0),
                                        recorded_ticks(calibration, 64, hw, seed=1))
         err = report["int8"]["command_error"]
@@ -63,5 +68,5 @@ def export(
             typer.echo(f"closed loop, {check_flights} flights each: distance before failure fp32 "
                        f"{loop['fp32']['mean_m']:.1f} m, int8 {loop['int8']['mean_m']:.1f} m "
                        f"({'within' if loop['passed'] else 'NOT within'} 10 % of fp32)")
-    out.with_suffix(".json").write_text(json.dumps(report, indent=1))
+    write_json_atomic(out.with_suffix(".json"), report)
     typer.echo(f"report: {out.with_suffix('.json')}")

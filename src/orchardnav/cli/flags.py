@@ -186,14 +186,19 @@ def command_with_configs(
 # -- values of a few plain options ------------------------------------------------------------------
 
 
+FRAME_SIDES = (8, 4096)
+"""The camera frame sides a graph is exported or timed for, px: up to a 4K camera's."""
+
+
 def frame_size(text: str, flag: str = "--frame-size") -> tuple[int, int]:
-    """``"480x640"`` → (480, 640): a frame's height and width, px."""
+    """``"480x640"`` → (480, 640): a frame's height and width, px, each within `FRAME_SIDES`."""
     try:
         h, w = (int(v) for v in text.lower().replace("×", "x").split("x"))
     except ValueError:
         raise OrchardNavError(f"{flag} must be HEIGHTxWIDTH in px, e.g. 480x640; got {text!r}") from None
-    if h < 8 or w < 8:
-        raise OrchardNavError(f"{flag} must be at least 8x8 px, got {text!r}")
+    low, high = FRAME_SIDES
+    if not (low <= h <= high and low <= w <= high):
+        raise OrchardNavError(f"{flag} {text}: each side must be {low} to {high} px, e.g. 480x640")
     return h, w
 
 

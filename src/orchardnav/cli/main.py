@@ -1,13 +1,33 @@
-"""`orchardnav`: one command, with a sub-command per stage. Thin: parse, call, print."""
+"""`orchardnav`: one command, with a sub-command per stage. Thin: parse, call, print.
+
+Every way a command ends early is one line on stderr: a project error or a bad command line
+(exit code 2), or Ctrl-C (exit code 130), which names what a rerun does.
+"""
 
 from __future__ import annotations
 
 import logging
+import os
+import signal
 import sys
+import threading
+from typing import Any
 
 import typer
 
 from orchardnav.errors import OrchardNavError
+
+try:
+    from typer import TyperException as CommandLineError  # typer ≥ 0.22 runs on its own click
+except ImportError:  # pragma: no cover (older typer)
+    from click import ClickException as CommandLineError
+
+INTERRUPTED = 130
+"""Exit code after Ctrl-C (128 + SIGINT), as a shell reports a process that SIGINT ended."""
+RESUMING = frozenset({"dagger", "demo", "reproduce", "eval fly", "eval seeds", "eval gaps"})
+"""Commands that go on where they stopped when rerun the same way (what is done is read back)."""
+WITH_RESUME = frozenset({"train"})
+"""Commands whose ``--resume`` goes on from the last checkpoint."""
 
 app = typer.Typer(
     name="orchardnav",
@@ -28,6 +48,7 @@ def _register() -> None:
         mission,
         monitor,
         reproduce,
+        signing,
         sim,
         train,
         world,
@@ -44,26 +65,88 @@ def _register() -> None:
     app.command("reproduce")(reproduce.reproduce)
     app.command("export")(export.export)
     app.command("fly")(fly.fly)
+    app.add_typer(signing.app, name="signing")
     app.add_typer(monitor.app, name="monitor")
     app.add_typer(mission.app, name="mission")
     app.add_typer(eval_cli.app, name="eval")
 
 
-_register()
+def interrupted_line(command: str) -> str:
+    """What Ctrl-C prints for ``command`` (its path after ``orchardnav``, e.g. ``eval fly``).
+
+    Every file a command writes is written whole or not at all (atomic writes, the crash-safe
+    recorder), so what the line says a rerun does holds wherever the command was stopped.
+    """
+    head = command.partition(" ")[0]
+    if command in RESUMING or head in RESUMING:
+        return "orchardnav: interrupted; rerun the same command to resume"
+    if head in WITH_RESUME:
+        return "orchardnav: interrupted; rerun the same command with --resume to go on from the last epoch"
+    return "orchardnav: interrupted; nothing half-written is left, rerun the same command to start again"
+
+
+def command_of(argv: list[str]) -> str:
+    """The sub-command ``argv`` names (``"eval fly"``), "" where it names none."""
+    group: Any = typer.main.get_command(app)
+    names: list[str] = []
+    for arg in argv:
+        sub = getattr(group, "commands", {}).get(arg)
+        if sub is None:
+            break
+        names.append(arg)
+        group = sub
+    return " ".join(names)
+
+
+def _usage_line(exc: Any) -> str:
+    """A bad command line (a missing or unknown option, a value of the wrong type) as one line."""
+    ctx = getattr(exc, "ctx", None)
+    where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+    return f"orchardnav: error: {' '.join(exc.format_message().split()).rstrip('.')}{where}"
+
+
+def _interrupt_swallowed(unraisable: Any) -> None:
+    """Ctrl-C landing in a finalizer or weakref callback is "ignored" by Python, and the command
+    would go on: deliver it again a moment later, once that callback has returned, to be raised
+    where it can end the command."""
+    if issubclass(unraisable.exc_type, KeyboardInterrupt):
+        threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
+    else:
+        sys.__unraisablehook__(unraisable)
 
 
 def run(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default: the process's) and return its exit code.
 
-    A project error becomes one line on stderr and exit code 2. Commands check the user's paths
-    at the edge, naming the flag or file at fault; an OS error on a path that slipped past those
-    checks (permission denied, disk full) is the last line of defence: one line naming the
-    file, exit code 2, no traceback.
+    A project error becomes one line on stderr and exit code 2, and so does a bad command line
+    (click's usage errors). Commands check the user's paths at the edge, naming the flag or
+    file at fault; an OS error on a path that slipped past those checks (permission denied,
+    disk full) is the last line of defence: one line naming the file, exit code 2, no
+    traceback. Ctrl-C is one line saying what a rerun does (`interrupted_line`), exit code 130.
     """
+    args = sys.argv[1:] if argv is None else list(argv)
+    command = typer.main.get_command(app)
+    before = sys.unraisablehook
+    sys.unraisablehook = _interrupt_swallowed
     try:
-        app(args=argv, prog_name="orchardnav")
-    except SystemExit as exc:  # click ends every command this way
+        with command.make_context("orchardnav", args) as ctx:
+            command.invoke(ctx)
+    except typer.Exit as exc:  # --help, or a command's own exit code
+        return exc.exit_code
+    except typer.Abort:  # Ctrl-C at a prompt
+        print(interrupted_line(command_of(args)), file=sys.stderr)
+        return INTERRUPTED
+    except CommandLineError as exc:
+        if type(exc).__name__ == "NoArgsIsHelpError":  # a group named alone: its help
+            typer.echo(exc.ctx.get_help())  # type: ignore[attr-defined]
+        else:
+            print(_usage_line(exc), file=sys.stderr)
+        return exc.exit_code
+    except SystemExit as exc:
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except KeyboardInterrupt:
+        print(interrupted_line(command_of(args)), file=sys.stderr)
+        return INTERRUPTED
     except OrchardNavError as exc:
         print(f"orchardnav: error: {exc}", file=sys.stderr)
         return 2
@@ -72,6 +155,8 @@ def run(argv: list[str] | None = None) -> int:
             raise
         print(f"orchardnav: error: {exc.filename}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    finally:
+        sys.unraisablehook = before
     return 0
 
 
@@ -80,6 +165,13 @@ def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL's start-up notice
     sys.exit(run())
+
+
+try:
+    _register()  # imports torch, MuJoCo …: seconds in which Ctrl-C is as likely as later
+except KeyboardInterrupt:
+    print(interrupted_line(""), file=sys.stderr)
+    raise SystemExit(INTERRUPTED) from None
 
 
 if __name__ == "__main__":

@@ -94,6 +94,10 @@ class Autopilot:
     hand_back_mode: str
     """The mode the loop leaves the vehicle in when it stops: the transmitter flies, centred
     sticks hold position (PX4 POSCTL, ArduPilot LOITER)."""
+    setpoint_timeout_s: float
+    """Setpoints older than this and the autopilot stops following them, s: PX4 leaves OFFBOARD
+    after ``COM_OF_LOSS_T`` (1 s); ArduPilot stops after ``GUID_TIMEOUT`` (3 s) but stays in
+    GUIDED."""
 
     def mode_name(self, custom_mode: int) -> str:
         """The mode a heartbeat's ``custom_mode`` says."""
@@ -112,6 +116,18 @@ class Autopilot:
         if mode.upper() not in numbers:
             raise OrchardNavError(f"unknown ArduPilot Copter mode {mode!r}")
         return float(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(numbers[mode.upper()]), 0.0
+
+    def takeoff_params(self, height: float, home_amsl: float | None) -> tuple[float, ...]:
+        """``MAV_CMD_NAV_TAKEOFF``'s param1–7 to climb to ``height`` m above the origin: PX4 reads
+        param7 as altitude AMSL (NaN: its ``MIS_TAKEOFF_ALT``), so it needs the home's
+        ``home_amsl`` m; ArduPilot reads param7 as the height above home."""
+        if not (math.isfinite(height) and height > 0):
+            raise OrchardNavError(f"take-off height must be > 0 m, got {height}")
+        nan = math.nan
+        if self.name == "px4":
+            alt = nan if home_amsl is None else home_amsl + height
+            return 0.0, 0.0, 0.0, nan, nan, nan, alt
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, height
 
     def setpoint(self, yaw_ned: float, speed: float, z_hold_ned: float, z_ned: float,
                  yaw_rate_flu: float) -> Setpoint:
@@ -139,9 +155,9 @@ def position_setpoint(north: float, east: float, z_hold_ned: float, yaw_ned: flo
 
 AUTOPILOTS = {
     "px4": Autopilot("px4", mav.MAV_AUTOPILOT_PX4, "OFFBOARD",
-                     ("POSCTL", "ALTCTL", "MANUAL", "STABILIZED", "ACRO"), "POSCTL"),
+                     ("POSCTL", "ALTCTL", "MANUAL", "STABILIZED", "ACRO"), "POSCTL", 1.0),
     "ardupilot": Autopilot("ardupilot", mav.MAV_AUTOPILOT_ARDUPILOTMEGA, "GUIDED",
-                           ("LOITER", "POSHOLD", "ALT_HOLD", "STABILIZE", "ACRO"), "LOITER"),
+                           ("LOITER", "POSHOLD", "ALT_HOLD", "STABILIZE", "ACRO"), "LOITER", 3.0),
 }
 """The autopilots the onboard loop speaks to, by ``--autopilot`` name."""
 

@@ -31,7 +31,7 @@ def recorded_ticks(dataset: str | Path, n: int, frame_hw: tuple[int, int], seed:
         eid, index = int(row.episode), int(row.index)
         image = ds.image(eid, index)
         if image.shape[:2] != (h, w):
-            x = torch.nn.functional.interpolate(torch.from_numpy(image).permute(2, 0, 1)[None].float(),
+            x = torch.nn.functional.interpolate(torch.tensor(image).permute(2, 0, 1)[None].float(),
                                                 size=(h, w), mode="bilinear", antialias=True)
             image = x.round().clamp(0, 255).to(torch.uint8)[0].permute(1, 2, 0).numpy()
         frames.append(image)

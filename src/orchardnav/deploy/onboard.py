@@ -7,15 +7,18 @@ Each tick:
 2. the watchdog's verdict (`orchardnav.deploy.watchdog`): no HEARTBEAT for 1 s → send nothing
    (the autopilot's own failsafe has it); a frame older than 100 ms, stale telemetry or an
    inference overrun → yaw rate 0 and no forward speed (hold);
-3. who flies: the agent in the agent mode (PX4 OFFBOARD, ArduPilot GUIDED, and the RC switch
-   where one is configured), else the pilot;
+3. who may fly (`orchardnav.deploy.authority`): whether to stream at all (not while a failsafe
+   is pending), whether the policy's command flies (after a hand-over the loop saw), the tick's
+   label, and a hand-back to ask for;
 4. the policy's command from the frame and the state (`frames.policy_state`), and the setpoint
-   (`Autopilot.setpoint`): height held where the loop engaged, forward at ``speed``. It streams
-   while the pilot flies too, so that the pilot can hand back;
-5. with a recorder, the tick: frame, state, the command that flew (the policy's, or while the
-   pilot flies the measured yaw rate, also recorded as ``pilot_command``), ``controlled_by``, and
-   the policy's own command in the extra column ``agent_command``. Ticks in other modes
-   (take-off, landing, RTL) and ticks without a fresh frame are not data and are not recorded.
+   (`Autopilot.setpoint`): height held where the policy took over, forward at ``speed``; while
+   the policy does not fly, a setpoint that holds where the vehicle is, so the pilot can hand
+   over;
+5. with a recorder, the tick the authority labels: frame, state, the command that flew (the
+   policy's, or while the pilot flies the measured yaw rate, also recorded as
+   ``pilot_command``), ``controlled_by``, and the policy's own command in the extra column
+   ``agent_command``. Ticks in other modes (take-off, landing, RTL), in a failsafe, with a
+   stale RC switch, and without a fresh frame are not data and are not recorded.
 
 With a risk monitor, a STATUSTEXT warning goes to the ground station while its alarm is on and
 the agent flies; at or above a second threshold (``hold_risk``) the drone holds position, the
@@ -27,18 +30,18 @@ ends, the turn into the next one goes out as position and heading setpoints
 (`autopilot.position_setpoint`) until it is done and the policy flies the next lane. Turn ticks
 are not recorded (they are the planner's, not data). After the last lane the loop stops.
 
-It streams for ``stream_s`` (> 1 s) before asking for the agent mode once; after that the mode
-is the pilot's to switch. It stops on `stop` (SIGINT), at ``max_time_s``, or when the vehicle
-disarms after it flew, leaving the vehicle in the hand-back mode (PX4 POSCTL, ArduPilot LOITER).
+It streams for ``stream_s`` (> 1 s) before asking for the agent mode once (`ModeRequest`: the
+answer read, retried while temporarily rejected), in the air above ``min_height``; after that
+the mode is the pilot's to switch. It stops on `stop` (SIGINT), at ``max_time_s``, or when the
+vehicle disarms after it flew, leaving the vehicle in the hand-back mode (PX4 POSCTL, ArduPilot
+LOITER).
 """
-
 from __future__ import annotations
 
 import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -47,19 +50,14 @@ from orchardnav.controller import Controller
 from orchardnav.data.recorder import Recorder
 from orchardnav.data.schema import EpisodeMeta
 from orchardnav.deploy import frames as F
+from orchardnav.deploy.authority import Authority, AuthorityConfig, Decision
 from orchardnav.deploy.autopilot import Autopilot, Setpoint, position_setpoint
 from orchardnav.deploy.camera import CameraSource
+from orchardnav.deploy.connect import connect, vehicle_view
 from orchardnav.deploy.link import MavLink, mav
-from orchardnav.deploy.watchdog import (
-    FLY,
-    HOLD,
-    STOP,
-    Verdict,
-    Watchdog,
-    WatchdogConfig,
-    pilot_command,
-    who_flies,
-)
+from orchardnav.deploy.mode_request import PENDING, ModeRequest
+from orchardnav.deploy.onboard_config import OnboardConfig, OnboardSummary
+from orchardnav.deploy.watchdog import FLY, HOLD, STOP, Verdict, Watchdog, pilot_command
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import AGENT, MAX_YAW_RATE_DEG, OBS_IMAGE, OBS_STATE, PILOT
 from orchardnav.pacing import Pacer
@@ -69,79 +67,6 @@ AGENT_COMMAND = "agent_command"
 """Extra column: the policy's command on every recorded tick, also while the pilot flies."""
 RISK_SCORE = "risk_score"
 """Extra column, with a risk monitor: its alarm score on every recorded tick."""
-
-
-@dataclass(frozen=True)
-class OnboardConfig:
-    """Settings of the onboard loop (s, m, m/s)."""
-
-    rate_hz: float = 30.0
-    """Ticks per second."""
-    speed: float = 0.6
-    """Forward speed while the agent flies, m/s."""
-    height: float | None = None
-    """Height to hold, m above the autopilot's origin; None: the height where the loop engaged."""
-    engage: bool = True
-    """Ask for the agent mode after streaming ``stream_s``; False leaves it to the pilot's switch."""
-    stream_s: float = 1.5
-    """Setpoints streamed before asking for the agent mode (PX4 wants > 1 s)."""
-    arm: bool = False
-    """Arm and take off first (the simulator, a bench test); a pilot takes a real drone off."""
-    rc_channel: int | None = None
-    """1-based RC channel of the pilot's "AI mode" switch (the authors: 7); None: the mode alone."""
-    rc_threshold: int = 1500
-    """Above this, µs, the switch says agent."""
-    telemetry_timeout_s: float = 0.5
-    """ATTITUDE or LOCAL_POSITION_NED older than this: hold."""
-    max_time_s: float | None = None
-    """Stop after this long; None: until stopped."""
-    heartbeat_wait_s: float = 10.0
-    """How long to wait for the autopilot's first HEARTBEAT."""
-    camera_wait_s: float = 5.0
-    """How long to wait for the camera's first frame."""
-    warn_every_s: float = 2.0
-    """With a risk monitor: while its alarm stays on, the ground station is warned again this
-    often, s."""
-    hold_risk: float | None = None
-    """With a risk monitor: at or above this score, while the agent flies, the drone holds
-    position (no forward speed, no turn) and the ground station is told why, until the score
-    drops below it or the pilot takes over; None: never."""
-    watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
-
-    def __post_init__(self) -> None:
-        if not self.rate_hz > 0 or not self.speed >= 0 or self.stream_s <= 1.0:
-            raise OrchardNavError(f"onboard loop needs rate_hz > 0, speed ≥ 0 and stream_s > 1 s, got {self}")
-        if self.hold_risk is not None and not math.isfinite(self.hold_risk):
-            raise OrchardNavError(f"hold_risk must be a finite score or None, got {self.hold_risk}")
-        if self.rc_channel is not None and not 1 <= self.rc_channel <= 18:
-            raise OrchardNavError(f"rc_channel must be in 1–18, got {self.rc_channel}")
-
-
-@dataclass
-class OnboardSummary:
-    """What happened, counted by tick."""
-
-    ticks: int = 0
-    agent_ticks: int = 0
-    pilot_ticks: int = 0
-    hold_ticks: int = 0
-    stop_ticks: int = 0
-    recorded: int = 0
-    takeovers: int = 0
-    handbacks: int = 0
-    warnings: int = 0
-    """STATUSTEXT warnings of the risk monitor sent to the ground station."""
-    risk_holds: int = 0
-    """Times the risk monitor's second threshold (``hold_risk``) made the drone hold position."""
-    lanes_done: int = 0
-    """With a mission: lanes ended (by the camera or the geofence)."""
-    turn_ticks: int = 0
-    """With a mission: ticks the planner's turns flew (position setpoints)."""
-    events: list[tuple[float, str]] = field(default_factory=list)
-    """(time since start, s; what) for every change: mode, who flies, watchdog verdict."""
-    setpoints: list[tuple[float, float, float]] = field(default_factory=list)
-    """(time since start, s; forward speed, m/s; yaw rate NED, rad/s) of every setpoint sent."""
-    outcome: str = ""
 
 
 class OnboardLoop:
@@ -177,6 +102,9 @@ class OnboardLoop:
         self.stop_event = threading.Event()
         self.summary = OnboardSummary()
         self._start = time.monotonic()
+        self._last_sent: float | None = None
+        self._granted = False
+        self.authority: Authority | None = None
 
     def stop(self) -> None:
         """Ask the loop to stop cleanly at its next tick (safe from a signal handler)."""
@@ -189,28 +117,9 @@ class OnboardLoop:
     # -- setting up ----------------------------------------------------------------------------
 
     def connect(self) -> None:
-        """Wait for the autopilot, its telemetry and the camera; arm and take off if asked."""
-        c, link = self.cfg, self.link
-        link.wait_for("HEARTBEAT", c.heartbeat_wait_s,
-                      " (is the autopilot on this address, and sending?)")
-        hb = link.telemetry.get("HEARTBEAT")
-        if hb.autopilot != self.autopilot.mav_autopilot:
-            raise OrchardNavError(f"{link.url}: HEARTBEAT says autopilot {hb.autopilot}, not "
-                                  f"{self.autopilot.name} ({self.autopilot.mav_autopilot}); see --autopilot")
-        for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
-            link.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / c.rate_hz)
-        for name in ("ATTITUDE", "LOCAL_POSITION_NED"):
-            link.wait_for(name, 3.0, " (the state the policy needs)")
-        self.camera.wait_first(c.camera_wait_s)
-        if c.arm:
-            result = link.command_wait(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-            if result != mav.MAV_RESULT_ACCEPTED:
-                raise OrchardNavError(f"{link.url}: arming refused (MAV_RESULT {result})")
-            result = link.command_wait(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
-                                       math.nan)
-            if result != mav.MAV_RESULT_ACCEPTED:
-                raise OrchardNavError(f"{link.url}: take-off refused (MAV_RESULT {result})")
-            self._event("armed, took off")
+        """Wait for the autopilot, its telemetry and the camera; arm and take off if asked
+        (`orchardnav.deploy.connect`)."""
+        self._granted = connect(self.link, self.camera, self.autopilot, self.cfg, self._event)
 
     # -- one tick ------------------------------------------------------------------------------
 
@@ -233,7 +142,9 @@ class OnboardLoop:
         self.link.mav.set_position_target_local_ned_send(
             self.link.time_boot_ms(), t[0], t[1], sp.frame, sp.type_mask, sp.x, sp.y, sp.z,
             sp.vx, sp.vy, sp.vz, 0.0, 0.0, 0.0, sp.yaw, sp.yaw_rate)
-        self.summary.setpoints.append((time.monotonic() - self._start, speed, sp.yaw_rate))
+        now = time.monotonic()
+        self._last_sent = now
+        self.summary.setpoints.append((now - self._start, speed, sp.yaw_rate))
 
     def _mission_frame(self, obs: dict, pos: Any) -> bool:
         """A new frame in a lane for the mission; True when the mission is complete."""
@@ -267,13 +178,17 @@ class OnboardLoop:
 
     def run(self) -> OnboardSummary:
         """Fly until stopped; returns the summary (the episode is ended whatever happens)."""
-        c, s, link = self.cfg, self.summary, self.link
+        c, s, link, ap = self.cfg, self.summary, self.link, self.autopilot
         pacer = Pacer(1.0 / c.rate_hz)
         self._start = start = pacer.due
+        rules = AuthorityConfig(c.min_height, c.rc_threshold if c.rc_channel else None)
+        self.authority = Authority(ap, rules, event=self._event, granted=self._granted, took_off=c.arm)
         verdict = Verdict(FLY)
-        last_who, last_mode = "", ""
-        z_hold: float | None = None if c.height is None else -c.height
+        last_who, last_mode, agent_before = "", "", False
+        z_hold: float | None = None
         streaming_since: float | None = None
+        engage: ModeRequest | None = None
+        hand_back: ModeRequest | None = None
         engaged, flew = not c.engage, False
         last_heartbeat_sent = -math.inf
         last_frame_id = -1
@@ -313,30 +228,36 @@ class OnboardLoop:
                     s.stop_ticks += 1
                     pacer.tick()
                     continue
-                mode, armed = self._mode()
+                view = vehicle_view(self.link, self.autopilot, self.cfg, now)
+                mode, armed = view.mode, view.armed
                 if mode != last_mode:
                     self._event(f"mode {mode}" + (" (armed)" if armed else ""))
                     last_mode = mode
-                flying = armed and (mode == self.autopilot.agent_mode or mode in self.autopilot.pilot_modes)
+                flying = armed and (mode == ap.agent_mode or mode in ap.pilot_modes)
                 flew = flew or flying
                 if flew and not armed:
                     s.outcome = "disarmed"
                     break
+                d = self.authority.step(view, now, self._last_sent)
+                if d.request is not None and (hand_back is None or hand_back.status != PENDING):
+                    hand_back = ModeRequest(link, d.request, ap.set_mode_params(d.request), now, tries=3,
+                                            event=self._event)
+                if hand_back is not None:
+                    hand_back.poll(now)
                 att, pos = link.telemetry.get("ATTITUDE"), link.telemetry.get("LOCAL_POSITION_NED")
                 state = self._state(att, pos)
-                if z_hold is None and armed:
-                    z_hold = float(pos.z)
-                rc = link.telemetry.get("RC_CHANNELS")
-                rc_value = getattr(rc, f"chan{c.rc_channel}_raw", None) if (rc and c.rc_channel) else None
-                who = who_flies(mode, self.autopilot.agent_mode, rc_value,
-                                c.rc_threshold if c.rc_channel else None)
-                if flying and last_who and who != last_who:
+                if d.agent and not agent_before:  # a hand-over: hold the height it came at
+                    z_hold = -c.height if c.height is not None else float(pos.z)
+                    self._event(f"the policy flies, holding {-z_hold:.2f} m")
+                agent_before = d.agent
+                who = AGENT if d.agent else PILOT if mode in ap.pilot_modes else ""
+                if flying and last_who and who and who != last_who:
                     if who == PILOT:
                         s.takeovers += 1
                     else:
                         s.handbacks += 1
                     self._event(f"{who} flies")
-                if flying:
+                if flying and who:
                     last_who = who
                 new_frame = v.action == FLY and latest is not None and latest[2] != last_frame_id
                 if new_frame:
@@ -348,8 +269,8 @@ class OnboardLoop:
                         break
                     if self.monitor is not None:
                         risk = float(self.monitor.score(obs))
-                        last_warned = self._warn(risk, now, last_warned, flying and who == AGENT)
-                        risk_hold = self._risk_hold(risk, risk_hold, flying and who == AGENT)
+                        last_warned = self._warn(risk, now, last_warned, d.agent)
+                        risk_hold = self._risk_hold(risk, risk_hold, d.agent)
                     inference_s = time.perf_counter() - t0
                     last_frame_id = latest[2]
                     if not math.isfinite(command):
@@ -358,39 +279,53 @@ class OnboardLoop:
                     if overrun.action == HOLD:
                         v = overrun
                         self._event(f"watchdog: hold ({v.reason})")
-                turn = self._turn_setpoint(pos, z_hold) if z_hold is not None and v.action == FLY else None
-                if z_hold is not None:
-                    if turn is not None:
-                        self._send_setpoint(turn, c.speed)
-                    elif v.action == FLY and not (risk_hold and who == AGENT):
-                        self._send(att, pos, math.radians(MAX_YAW_RATE_DEG) * command, c.speed, z_hold)
-                    else:
-                        s.hold_ticks += 1
-                        self._send(att, pos, 0.0, 0.0, z_hold)
+                steers = d.agent and z_hold is not None and v.action == FLY
+                turn = self._turn_setpoint(pos, z_hold) if steers else None
+                if d.stream:
+                    self._stream(d, v, turn, att, pos, command, z_hold, risk_hold)
                     if streaming_since is None:
                         streaming_since = now
+                else:
+                    s.silent_ticks += 1
+                    streaming_since = None
                 streamed = 0.0 if streaming_since is None else now - streaming_since
-                if not engaged and armed and streamed >= c.stream_s:
-                    params = self.autopilot.set_mode_params(self.autopilot.agent_mode)
-                    link.command(mav.MAV_CMD_DO_SET_MODE, *params)
-                    self._event(f"asked for {self.autopilot.agent_mode}")
+                ready = v.action == FLY and streamed >= c.stream_s
+                if not engaged and ready and self.authority.may_engage(view):
+                    engage = ModeRequest(link, ap.agent_mode, ap.set_mode_params(ap.agent_mode), now,
+                                         tries=c.engage_tries, event=self._event)
+                    self._event(f"asked for {ap.agent_mode}")
                     engaged = True
+                if engage is not None and engage.status == PENDING and engage.poll(now) != PENDING:
+                    s.engage = engage.reason or engage.status
                 if flying:
                     s.agent_ticks += who == AGENT
                     s.pilot_ticks += who == PILOT
-                if self.recorder is not None and flying and new_frame and v.action == FLY and turn is None:
+                if self.recorder is not None and d.label and new_frame and v.action == FLY and turn is None:
                     measured = -float(att.yawspeed)  # FRD → FLU
-                    pcmd = pilot_command(measured) if who == PILOT else math.nan
-                    flown = command if who == AGENT else pcmd
+                    pcmd = pilot_command(measured) if d.label == PILOT else math.nan
+                    flown = command if d.label == AGENT else pcmd
                     extra = {AGENT_COMMAND: command}
                     if self.monitor is not None:
                         extra[RISK_SCORE] = risk
-                    self.recorder.append(Tick(latest[1], latest[0], state, flown, who, pcmd), extra=extra)
+                    self.recorder.append(Tick(latest[1], latest[0], state, flown, d.label, pcmd), extra=extra)
                     s.recorded += 1
                 pacer.tick()
         finally:
             self._finish()
         return s
+
+    def _stream(self, d: Decision, v: Verdict, turn: Setpoint | None, att: Any, pos: Any, command: float,
+                z_hold: float | None, risk_hold: bool) -> None:
+        """This tick's setpoint: the turn's, the policy's, or a hold (where the vehicle is, when the
+        policy does not fly: never a height it was not flown at)."""
+        c = self.cfg
+        if turn is not None:
+            self._send_setpoint(turn, c.speed)
+        elif d.agent and z_hold is not None and v.action == FLY and not risk_hold:
+            self._send(att, pos, math.radians(MAX_YAW_RATE_DEG) * command, c.speed, z_hold)
+        else:
+            self.summary.hold_ticks += 1
+            self._send(att, pos, 0.0, 0.0, z_hold if d.agent and z_hold is not None else float(pos.z))
 
     def _warn(self, risk: float, now: float, last_warned: float, agent_flies: bool) -> float:
         """Warn the ground station (STATUSTEXT, severity WARNING) when the monitor alarms while
@@ -433,10 +368,3 @@ class OnboardLoop:
             if self.recorder is not None and self.recorder.episode_id is not None:
                 self.recorder.end_episode(extra={"outcome": s.outcome or "error", "takeovers": s.takeovers,
                                                  "handbacks": s.handbacks})
-
-
-def summary_dict(s: OnboardSummary) -> dict[str, Any]:
-    """The summary as JSON-ready numbers (events and setpoints left out)."""
-    return {k: getattr(s, k) for k in ("outcome", "ticks", "agent_ticks", "pilot_ticks", "hold_ticks",
-                                       "stop_ticks", "recorded", "takeovers", "handbacks", "warnings",
-                                       "risk_holds", "lanes_done", "turn_ticks")}
