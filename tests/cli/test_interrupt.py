@@ -111,3 +111,15 @@ def test_ctrl_c_in_a_pool_of_flights_ends_the_workers_and_the_rerun_flies_the_re
     assert done.returncode == 0, done.stderr
     assert len(json.loads((tmp_path / "o" / "metrics.json").read_text())["flights"]) == 6
     assert all((tmp_path / "o" / "flights" / k).stat().st_mtime_ns == t for k, t in landed.items())
+
+
+
+def test_a_reader_that_closes_the_pipe_ends_the_command_quietly() -> None:
+    """`orchardnav eval calibrate --help | head -40`, a help longer than what is read: once the
+    reader has gone, the command stops without a traceback."""
+    cmd = f"'{sys.executable}' -m orchardnav.cli.main eval calibrate --help | head -40"
+    proc = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "COLUMNS": "80"})
+    assert "Usage: " in proc.stdout
+    assert len(proc.stdout.splitlines()) == 40
+    assert "Traceback" not in proc.stderr, proc.stderr

@@ -98,6 +98,10 @@ def command_of(argv: list[str]) -> str:
     return " ".join(names)
 
 
+BROKEN_PIPE = 128 + signal.SIGPIPE
+"""Exit code when the output's reader closed the pipe (141, as a shell reports it)."""
+
+
 def _usage_line(exc: Any) -> str:
     """A bad command line (a missing or unknown option, a value of the wrong type) as one line."""
     ctx = getattr(exc, "ctx", None)
@@ -122,7 +126,8 @@ def run(argv: list[str] | None = None) -> int:
     (click's usage errors). Commands check the user's paths at the edge, naming the flag or
     file at fault; an OS error on a path that slipped past those checks (permission denied,
     disk full) is the last line of defence: one line naming the file, exit code 2, no
-    traceback. Ctrl-C is one line saying what a rerun does (`interrupted_line`), exit code 130.
+    traceback. Ctrl-C is one line saying what a rerun does (`interrupted_line`), exit code 130; a
+    reader that closes the pipe (`| head`) ends the command quietly, exit code 141.
     """
     args = sys.argv[1:] if argv is None else list(argv)
     command = typer.main.get_command(app)
@@ -150,6 +155,10 @@ def run(argv: list[str] | None = None) -> int:
     except OrchardNavError as exc:
         print(f"orchardnav: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (`orchardnav … | head`): stop quietly, as
+        # a shell's own tools do; stdout goes to /dev/null so the exit's flush cannot fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return BROKEN_PIPE
     except OSError as exc:
         if exc.filename is None:  # not about a path (a broken pipe, a socket): a bug to see
             raise
