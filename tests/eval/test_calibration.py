@@ -35,16 +35,18 @@ def test_calibrate_refuses_an_unknown_preset_and_a_bad_builtin_before_making_any
 
 
 @pytest.mark.slow
-def test_with_the_pilot_watching_no_reference_controller_ever_hits_a_tree(tmp_path):
-    """The instrument's promise, on seeds, rows and seasons the calibration table does not use:
-    the pilot alone completes every row, and no bad controller collides while it watches."""
+@pytest.mark.parametrize("speed, seasons", [(0.6, ("spring", "autumn")), (1.0, ("summer", "winter"))])
+def test_with_the_pilot_watching_no_reference_controller_ever_hits_a_tree(tmp_path, speed, seasons):
+    """The instrument's promise, on a seed and rows the calibration table does not use, at the
+    slowest and the fastest speed: the pilot alone completes every row, and no bad controller
+    collides while it watches."""
     from orchardnav.eval.calibration import calibrate
     from orchardnav.eval.rollout import RolloutConfig
     from orchardnav.sim.config import SimConfig
     from orchardnav.world.conditions import FlightConditions
 
-    report = calibrate(tmp_path / "cal", seasons=("spring", "autumn"), rows=(1, 6), flights=1,
-                       conditions=FlightConditions(row_length=25.0), seed=11,
+    report = calibrate(tmp_path / "cal", seasons=seasons, rows=(1, 6), flights=1,
+                       conditions=FlightConditions(row_length=25.0, speed=speed), seed=11,
                        rollout=RolloutConfig(sim=SimConfig(image_width=32, image_height=32), record=False),
                        progress=False)
     assert report["pilot_alone_collisions"] == 0 and report["collisions_watched"] == 0, report["table"]

@@ -1,5 +1,6 @@
 """The expert's step-response check, as an instrument: it passes the pilot and fails bad ones."""
 
+import dataclasses
 import json
 import shlex
 from pathlib import Path
@@ -10,11 +11,13 @@ import typer
 from typer.testing import CliRunner
 
 from orchardnav.cli.main import app, run
-from orchardnav.pilot.check import overshoot, run_check, settling_time
+from orchardnav.pilot.check import fly_step, open_lane, overshoot, run_check, settling_time
 from orchardnav.pilot.check_config import StepCheckConfig
-from orchardnav.pilot.expert import ExpertConfig
+from orchardnav.pilot.expert import Expert, ExpertConfig
 from orchardnav.sim.config import SimConfig
 from orchardnav.sim.control import ControlConfig
+from orchardnav.sim.disturbances import DisturbanceConfig
+from orchardnav.sim.flight import OrchardSim
 
 SMALL = StepCheckConfig(speeds=(0.6, 1.0), n_seeds=1, window_s=6.0, hover_s=10.0)
 """One seed, the slowest and fastest speeds, shorter windows: ≈ 3 s."""
@@ -84,3 +87,23 @@ def test_sim_expert_check_refuses_what_it_does_not_use(tmp_path, capsys, args, m
     assert run(["sim", "expert", *args, "--out", str(out)]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_in_gusts_the_response_is_the_stepped_flight_less_its_unstepped_twin():
+    """The twin flies the same seed's gusts without the step: the response starts at the step
+    and differs from the raw error by the twin's own error (its holding of the line in gusts);
+    in still air there is no twin's error to take away."""
+    cfg = dataclasses.replace(SMALL, window_s=3.0)
+    for gusts in (True, False):
+        dist = SimConfig().disturbances if gusts else DisturbanceConfig.off()
+        sim = OrchardSim(open_lane(row_length=40.0), SimConfig(disturbances=dist, max_time_s=None))
+        try:
+            flown = dataclasses.replace(cfg, gusts=gusts)
+            t, response, raw = fly_step(sim, Expert(), 0.6, "lateral", flown, 3)
+        finally:
+            sim.close()
+        assert response[0] == pytest.approx(0.5, abs=0.02) and t[0] == 0.0
+        if gusts:
+            assert 1e-4 < np.abs(raw - response).max() < 0.1
+        else:
+            np.testing.assert_array_equal(raw, response)

@@ -5,8 +5,11 @@ under the flights' gusts and airframe imbalance. After it has flown straight for
 drone is turned by a heading step (nose and velocity together, as `OrchardSim.reset` starts a
 flight) or moved sideways by a lateral step, and the recovery is measured: the overshoot past
 the lane's direction or centre line, and the settling time, after which the error stays inside
-a band until the end of the window. The hover's drift is the horizontal distance the drone
-wanders in a hover (zero command, zero forward speed) over the hover's duration.
+a band until the end of the window. In gusts, each stepped flight has an unstepped twin of the
+same seed (the same gusts, imbalance and noise, drawn tick by tick from the flight's generator)
+and the response is the stepped flight's error less the twin's: the step's own recovery, not
+the pilot's holding of the line in the gusts that follow. The hover's drift is the horizontal
+distance the drone wanders in a hover (zero command, zero forward speed) over the hover's duration.
 
 World ENU (x along the row, y left), angles in rad inside, degrees in the results.
 """
@@ -81,21 +84,16 @@ def _pilot_command(sim: OrchardSim, expert: Expert) -> float:
                       C.COLLISION_RADIUS)
 
 
-def fly_step(
-    sim: OrchardSim, expert: Expert, speed: float, case: str, cfg: StepCheckConfig, seed: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """One step response: (t (N,) s from the step, error (N,)) — heading error in degrees for
-    ``case`` ``heading``, lateral offset from the centre line in m for ``lateral``."""
-    if case not in CASES:
-        raise OrchardNavError(f"step case {case!r} unknown; expected one of {CASES}")
-    lane = 0
-    sim.reset(lane, np.random.default_rng(seed), speed=speed, lateral_jitter=0.0, yaw_jitter=0.0)
+def _fly(sim: OrchardSim, expert: Expert, speed: float, case: str, cfg: StepCheckConfig, seed: int,
+         step: bool) -> tuple[np.ndarray, np.ndarray]:
+    """One flight of `fly_step`: (t, error) after the step's time, the step given or not."""
+    sim.reset(0, np.random.default_rng(seed), speed=speed, lateral_jitter=0.0, yaw_jitter=0.0)
     expert.reset()
     for _ in range(round(cfg.lead_s * sim.cfg.ctrl_hz)):
         sim.step(_pilot_command(sim, expert))
-    if case == "heading":
+    if step and case == "heading":
         _kick(sim, math.radians(cfg.heading_step_deg), 0.0)
-    else:
+    elif step:
         _kick(sim, 0.0, cfg.lateral_step)
     ts, errs = [], []
     t0 = sim.time
@@ -108,6 +106,22 @@ def fly_step(
         raise OrchardNavError(f"the {case} step at {speed} m/s (seed {seed}) touched the ground or a "
                               f"lane edge: the open lane is too narrow for it")
     return np.array(ts), np.array(errs)
+
+
+def fly_step(
+    sim: OrchardSim, expert: Expert, speed: float, case: str, cfg: StepCheckConfig, seed: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One step response: (t (N,) s from the step, response (N,), raw error (N,)) — the heading
+    error in degrees for ``case`` ``heading``, the lateral offset from the centre line in m for
+    ``lateral``. The response is the raw error less that of the unstepped twin flight of the
+    same seed when ``cfg.gusts`` (in still air the twin's error is nil: the raw error)."""
+    if case not in CASES:
+        raise OrchardNavError(f"step case {case!r} unknown; expected one of {CASES}")
+    t, raw = _fly(sim, expert, speed, case, cfg, seed, step=True)
+    if not cfg.gusts:
+        return t, raw, raw
+    _, twin = _fly(sim, expert, speed, case, cfg, seed, step=False)
+    return t, raw - twin, raw
 
 
 def hover_drift(sim: OrchardSim, cfg: StepCheckConfig, seed: int, settle_s: float = 2.0) -> float:
@@ -134,7 +148,8 @@ def run_check(
         The results as plain data: per case and speed the worst overshoot (``overshoot_deg`` or
         ``overshoot_m``) and settling time (``settling_s``, None where a flight never settled)
         over the seeds, the hovers' worst ``hover_drift_mps``, the requirements, ``passed``,
-        the ``failures`` in words, and under ``traces`` every response (t, error) for the plot.
+        the ``failures`` in words, and under ``traces`` every flight's t, ``error`` (the
+        response) and ``raw`` (the stepped flight's own error) for the plot.
     """
     cfg = cfg or StepCheckConfig()
     base = sim_config or SimConfig()
@@ -166,10 +181,11 @@ def run_check(
             for speed in cfg.speeds:
                 over, settle, runs = [], [], []
                 for s in seeds:
-                    t, e = fly_step(sim, expert, speed, case, cfg, s)
+                    t, e, raw = fly_step(sim, expert, speed, case, cfg, s)
                     over.append(overshoot(e, steps[case]))
                     settle.append(settling_time(t, e, bands[case]))
-                    runs.append({"seed": s, "t": np.round(t, 4).tolist(), "error": np.round(e, 5).tolist()})
+                    runs.append({"seed": s, "t": np.round(t, 4).tolist(), "error": np.round(e, 5).tolist(),
+                                 "raw": np.round(raw, 5).tolist()})
                 worst_settle = None if None in settle else max(settle)  # type: ignore[type-var]
                 key = f"{speed:g}"
                 out[case][key] = {

@@ -30,11 +30,11 @@ class ExpertConfig:
     lookahead: tuple[float, ...] = (1.2, 2.0, 3.0, 4.0, 5.5)
     """Stations ahead where the free space is measured, m; their middles, weighted by 1/d², are
     the line the expert holds (`line_target`)."""
-    heading_gain: float = 2.0
+    heading_gain: float = 2.2
     """Heading error → yaw rate, 1/s (k_ψ)."""
-    lookahead_time: float = 1.6
+    lookahead_time: float = 1.55
     """Time to the point on the line the nose aims at, s (T; the lookahead is v·T). With
-    ``heading_gain`` it sets the damping: ζ = ½·√(k_ψ·T) (0.89)."""
+    ``heading_gain`` it sets the damping: ζ = ½·√(k_ψ·T) (0.92), and ω = √(k_ψ/T) (1.19 rad/s)."""
     min_speed: float = 0.3
     """Speed below which the lookahead stays at ``min_speed``·T, m/s (a hover has no course)."""
     max_intercept: float = math.radians(45.0)
