@@ -10,7 +10,15 @@ from typing import Any
 
 import pytest
 
-from orchardnav.deploy.link import MavLink, check_address, is_loopback, mav, mavlink_address, mavutil
+from orchardnav.deploy.link import (
+    MavLink,
+    Telemetry,
+    check_address,
+    is_loopback,
+    mav,
+    mavlink_address,
+    mavutil,
+)
 from orchardnav.errors import OrchardNavError
 
 
@@ -271,3 +279,13 @@ def test_tcpin_refuses_a_connection_from_another_host_after_its_peer_dropped():
             other.close()
     finally:
         link.close()
+
+
+def test_status_text_is_the_newest_statustext_decoded_and_only_since_a_time():
+    tel = Telemetry()
+    assert tel.status_text() == ""
+    msg = mav.MAVLink_statustext_message(mav.MAV_SEVERITY_WARNING, b"Offboard: no position\0\0\0")
+    tel.messages["STATUSTEXT"], tel.times["STATUSTEXT"] = msg, 10.0
+    assert tel.status_text() == "Offboard: no position"
+    assert tel.status_text(since=10.0) == "Offboard: no position"
+    assert tel.status_text(since=10.5) == ""  # older than what it answers

@@ -87,10 +87,12 @@ def take_off(link: MavLink, ap: Autopilot, c: OnboardConfig, event: Callable[[st
         time.sleep(0.02)
     raise OrchardNavError(f"{link.url}: the vehicle did not climb to {height:g} m in {min(30.0, limit):g} s")
 
+
 def _status_text(link: MavLink) -> str:
     """The vehicle's newest STATUSTEXT, for an error message."""
-    msg = link.telemetry.get("STATUSTEXT")
-    return "" if msg is None else f': "{msg.text}"'
+    text = link.telemetry.status_text()
+    return f': "{text}"' if text else ""
+
 
 def vehicle_view(link: MavLink, autopilot: Autopilot, c: OnboardConfig, now: float) -> VehicleView:
     """What this tick's telemetry says (`orchardnav.deploy.authority.VehicleView`)."""

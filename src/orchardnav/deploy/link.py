@@ -209,6 +209,15 @@ class Telemetry:
         t = self.times.get(name)
         return float("inf") if t is None else now - t
 
+    def status_text(self, since: float = float("-inf")) -> str:
+        """The newest STATUSTEXT's words, if one arrived at ``since`` (``time.monotonic``, s) or
+        later; "" otherwise. Its NUL padding is dropped, bytes are decoded."""
+        msg, t = self.messages.get("STATUSTEXT"), self.times.get("STATUSTEXT")
+        if msg is None or t is None or t < since:
+            return ""
+        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
+        return text.rstrip("\0")
+
 
 class MavLink:
     """One end of a MAVLink link.

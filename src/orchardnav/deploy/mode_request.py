@@ -57,13 +57,9 @@ class ModeRequest:
         self._sent_at = now
 
     def _why(self) -> str:
-        """The vehicle's newest STATUSTEXT since the last send, if any."""
-        t = self.link.telemetry.times.get("STATUSTEXT")
-        msg = self.link.telemetry.get("STATUSTEXT")
-        if msg is None or t is None or t < self._sent_at:
-            return ""
-        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
-        return f' ("{text.rstrip(chr(0))}")'
+        """The vehicle's newest STATUSTEXT since the last send, quoted, if any."""
+        text = self.link.telemetry.status_text(since=self._sent_at)
+        return f' ("{text}")' if text else ""
 
     def poll(self, now: float) -> str:
         """Read the answer (the link polled already this tick), re-send when due; the status."""
