@@ -13,6 +13,7 @@ import contextlib
 import math
 import time
 from collections.abc import Callable
+from typing import Any
 
 from orchardnav.deploy.authority import VehicleView
 from orchardnav.deploy.autopilot import Autopilot
@@ -94,6 +95,11 @@ def _status_text(link: MavLink) -> str:
     return f': "{text}"' if text else ""
 
 
+def heartbeat_mode(hb: Any, autopilot: Autopilot) -> tuple[str, bool]:
+    """A HEARTBEAT's flight mode, as ``autopilot`` names it, and whether the vehicle is armed."""
+    return autopilot.mode_name(int(hb.custom_mode)), bool(hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
 def vehicle_view(link: MavLink, autopilot: Autopilot, c: OnboardConfig, now: float) -> VehicleView:
     """What this tick's telemetry says (`orchardnav.deploy.authority.VehicleView`)."""
     tel = link.telemetry
@@ -110,9 +116,8 @@ def vehicle_view(link: MavLink, autopilot: Autopilot, c: OnboardConfig, now: flo
         intended = autopilot.mode_name(int(cur.intended_custom_mode))
     rc = tel.get("RC_CHANNELS")
     rc_value = getattr(rc, f"chan{c.rc_channel}_raw", None) if (rc and c.rc_channel) else None
-    return VehicleView(mode=autopilot.mode_name(int(hb.custom_mode)),
-                       armed=bool(hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED),
-                       height_m=-float(pos.z),
+    mode, armed = heartbeat_mode(hb, autopilot)
+    return VehicleView(mode=mode, armed=armed, height_m=-float(pos.z),
                        failsafe=int(hb.system_status) in (mav.MAV_STATE_CRITICAL, mav.MAV_STATE_EMERGENCY),
                        intended_mode=intended, on_ground=on_ground, rc_value=rc_value,
                        rc_fresh=tel.age("RC_CHANNELS", now) <= c.rc_timeout_s)

@@ -53,7 +53,7 @@ from orchardnav.deploy import frames as F
 from orchardnav.deploy.authority import Authority, AuthorityConfig, Decision
 from orchardnav.deploy.autopilot import Autopilot, Setpoint, position_setpoint
 from orchardnav.deploy.camera import CameraSource
-from orchardnav.deploy.connect import connect, vehicle_view
+from orchardnav.deploy.connect import connect, heartbeat_mode, vehicle_view
 from orchardnav.deploy.link import MavLink, mav
 from orchardnav.deploy.mode_request import PENDING, ModeRequest
 from orchardnav.deploy.onboard_config import OnboardConfig, OnboardSummary
@@ -122,11 +122,6 @@ class OnboardLoop:
         self._granted = connect(self.link, self.camera, self.autopilot, self.cfg, self._event)
 
     # -- one tick ------------------------------------------------------------------------------
-
-    def _mode(self) -> tuple[str, bool]:
-        hb = self.link.telemetry.get("HEARTBEAT")
-        armed = bool(hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-        return self.autopilot.mode_name(int(hb.custom_mode)), armed
 
     @staticmethod
     def _state(att: Any, pos: Any) -> np.ndarray:
@@ -358,8 +353,9 @@ class OnboardLoop:
         """Hand the vehicle back (hold mode) if the agent had it, and end the episode."""
         s = self.summary
         try:
-            if self.link.telemetry.get("HEARTBEAT") is not None:
-                mode, armed = self._mode()
+            hb = self.link.telemetry.get("HEARTBEAT")
+            if hb is not None:
+                mode, armed = heartbeat_mode(hb, self.autopilot)
                 if armed and mode == self.autopilot.agent_mode:
                     self.link.command(mav.MAV_CMD_DO_SET_MODE,
                                       *self.autopilot.set_mode_params(self.autopilot.hand_back_mode))
