@@ -62,7 +62,9 @@ def test_takeover_record_keeps_the_first_frames():
     log = FlightLog(np.zeros((30, 2)), np.zeros(30, bool), np.zeros(30), "complete", 10.0, 1.0, n, 0,
                     [t.x_m for t in takeovers], takeovers)
     records, frames = takeover_record(log)
-    assert records[3] == {"tick": 6, "x_m": 1.5, "rules": ["heading"], "reaction_s": 0.3}
+    assert records[3] == takeovers[3].as_dict()  # as every shared-control caller records it
+    assert {k: records[3][k] for k in ("tick", "x_m", "rules", "reaction_s")} == {
+        "tick": 6, "x_m": 1.5, "rules": ["heading"], "reaction_s": 0.3}
     assert len(records) == n
     collided = Takeover(1, 0.2, ("collision",), np.zeros((4, 6, 3), np.uint8))  # no reaction
     assert takeover_record(FlightLog(np.zeros((3, 2)), np.zeros(3, bool), np.zeros(3), "collision", 1.0,

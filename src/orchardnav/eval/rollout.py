@@ -21,7 +21,6 @@ import ctypes
 import dataclasses
 import json
 import logging
-import math
 import multiprocessing as mp
 import os
 import shutil
@@ -170,12 +169,11 @@ def takeover_record(flight: FlightLog) -> tuple[list[dict[str, Any]], np.ndarray
     """A flight's take-overs as plain data, and the frames of the first `MAX_TAKEOVER_FRAMES`.
 
     Returns:
-        ``[{"tick", "x_m", "rules", "reaction_s"}]`` per take-over (``reaction_s``: how long
-        the rules had held, s; None for a collision), and the (K, H, W, 3) uint8 frames.
+        `orchardnav.pilot.step.Takeover.as_dict` per take-over, as every shared-control caller
+        records it (``reaction_s``: how long the rules had held, s; None for a collision), and
+        the (K, H, W, 3) uint8 frames.
     """
-    records = [{"tick": t.tick, "x_m": t.x_m, "rules": list(t.rules),
-                "reaction_s": None if math.isnan(t.reaction_s) else round(t.reaction_s, 4)}
-               for t in flight.takeovers]
+    records = [t.as_dict() for t in flight.takeovers]
     kept = flight.takeovers[:MAX_TAKEOVER_FRAMES]
     frames = np.stack([t.frame for t in kept]).astype(np.uint8) if kept else no_frames()
     return records, frames
