@@ -287,7 +287,8 @@ def test_the_pilot_does_not_steer_into_a_tree_it_sees_coming():
 
     pilot = SimulatedPilot(PilotConfig())
     tree = np.array([[1.2, 0.8, 0.15, 1.0]])  # ahead and to the left
-    view = SimpleNamespace(pos=np.array([0.0, 0.0, 1.8]), vel_world=np.array([0.6, 0.0, 0.0]), circles=tree)
+    view = SimpleNamespace(pos=np.array([0.0, 0.0, 1.8]), vel_world=np.array([0.6, 0.0, 0.0]), yaw=0.0,
+                           circles=tree)
     rate = math.radians(45.0)
     assert path_clearance(tree, predicted_path(view.pos, view.vel_world, 0.6 * rate)) < 0.15  # into it
     chosen = pilot._clear_of_trees(0.6, view)
@@ -296,3 +297,28 @@ def test_the_pilot_does_not_steer_into_a_tree_it_sees_coming():
     assert pilot._clear_of_trees(-0.2, view) == -0.2  # clear already: the expert's own
     off = SimulatedPilot(PilotConfig(avoid_clearance=0.0))
     assert off._clear_of_trees(0.6, view) == 0.6
+
+
+def test_to_dodge_a_tree_the_pilot_never_turns_the_drone_across_the_lane():
+    """57° off the lane at 1 m/s, a canopy 2.4 m away on the right front (a calibration flight
+    of builtin:random at 1 m/s, mixed, spring, row 4, as the pilot saw it): a spin further from
+    the lane predicts the clearest path (it curls up on itself; flown, it hit the tree), but the
+    pilot picks among the commands that leave the nose within ±90° of the lane at the horizon
+    (`AVOID_MAX_HEADING`), and turns back along the lane (flown, that passed it)."""
+    from types import SimpleNamespace
+
+    from orchardnav.pilot.shared_control import AVOID_COMMANDS, AVOID_MAX_HEADING, SimulatedPilot
+    from orchardnav.sim.geometry import PATH_HORIZON_S, path_clearance, predicted_path
+
+    tree = np.array([[18.417, 24.459, 0.906, 24.448]])
+    view = SimpleNamespace(pos=np.array([17.177, 26.478, 1.805]), vel_world=np.array([0.39, -0.922, 0.023]),
+                           yaw=-0.9887, circles=tree)
+    rate = math.radians(45.0)
+
+    def clear(c: float) -> float:
+        return path_clearance(tree, predicted_path(view.pos, view.vel_world, c * rate))
+
+    assert max(AVOID_COMMANDS, key=clear) == -1.0  # the spin away looks clearest
+    assert abs(view.yaw - rate * PATH_HORIZON_S) > AVOID_MAX_HEADING  # and turns it across the lane
+    chosen = SimulatedPilot()._clear_of_trees(1.0, view)  # the expert turns back along the lane
+    assert chosen > 0 and abs(view.yaw + chosen * rate * PATH_HORIZON_S) <= AVOID_MAX_HEADING

@@ -25,7 +25,14 @@ from orchardnav.pilot.step import SharedControl, Takeover
 from orchardnav.sim import constants as C
 from orchardnav.sim.env import OrchardRowEnv
 from orchardnav.sim.flight import OrchardSim
-from orchardnav.sim.geometry import RowState, corridor_bounds, path_clearance, predicted_path
+from orchardnav.sim.geometry import (
+    PATH_HORIZON_S,
+    RowState,
+    corridor_bounds,
+    path_clearance,
+    predicted_path,
+    wrap_angle,
+)
 from orchardnav.tick import Tick
 
 
@@ -92,7 +99,8 @@ class PilotConfig:
     """A person does not steer into a tree they see coming: when the path the pilot's command
     would fly over `sim.geometry.PATH_HORIZON_S` comes nearer an obstacle than this, m, the pilot
     takes the command nearest its own whose path keeps this clearance (or, if none does, the
-    one that keeps the most). 0 … −inf: the expert's command as it is."""
+    one that keeps the most), among those that leave the nose within ±90° of the lane's
+    direction at the horizon (`AVOID_MAX_HEADING`). 0 … −inf: the expert's command as it is."""
 
     def __post_init__(self) -> None:
         if not self.avoid_clearance < 1.0:
@@ -101,6 +109,12 @@ class PilotConfig:
 
 AVOID_COMMANDS = tuple(float(c) for c in np.linspace(-1.0, 1.0, 9))
 """The commands a pilot steering clear of a tree picks among."""
+AVOID_MAX_HEADING = math.pi / 2
+"""A pilot flying down a lane does not turn the drone across or back along it to dodge a tree:
+a command is a way out only if the nose is then within this of the lane's direction, rad. (The
+predicted path of a hard turn curls up on itself and looks clear of a tree the drone, its
+velocity lagging its nose, then flies into: at 1 m/s, 58° off the lane with a tree 1.4 m
+ahead, a spin away from the lane hit it where the turn back along the lane passed it.)"""
 
 
 class SimulatedPilot:
@@ -172,7 +186,12 @@ class SimulatedPilot:
 
         if clear(command) >= margin:
             return command
-        scored = [(clear(c), c) for c in AVOID_COMMANDS]
+        heading = float(v.yaw)
+        ways_out = [c for c in AVOID_COMMANDS
+                    if abs(wrap_angle(heading + c * rate * PATH_HORIZON_S)) <= AVOID_MAX_HEADING]
+        if not ways_out:  # already further off the lane than that: the turn back is the way out
+            return command
+        scored = [(clear(c), c) for c in ways_out]
         safe = [c for d, c in scored if d >= margin]
         if safe:
             return min(safe, key=lambda c: abs(c - command))
