@@ -142,6 +142,9 @@ QUICK_SIDE = 96
 measures 64 against 96)."""
 
 
+QUICK_EVAL_FLIGHTS = 8
+"""Evaluation flights of each fitted policy in the quick profile, each flown watched and alone
+(12 until the instrument's version 2: eight keep a seed of the loop within its time, ``README.md``)."""
 QUICK_DRONET_EPOCHS = 10
 """Epochs of DroNet's fit in the quick profile (``docs/reproduce.md`` says how it was sized)."""
 
@@ -172,8 +175,8 @@ def quick_profile() -> DaggerProfile:
     demonstration for its 30 epochs (no episode held out, no early stopping on a few hundred
     held-out ticks), it is the mean of `QUICK_ENSEMBLE` MLPs, and the camera is 96 px rather
     than 64 (the bare trees of winter are a pixel wide at 64). ``--paper-policy`` (see
-    `paper_policy`) puts the paper's policy fitting back. Every fitted policy flies 12
-    evaluation flights."""
+    `paper_policy`) puts the paper's policy fitting back. Every fitted policy flies
+    `QUICK_EVAL_FLIGHTS` evaluation flights."""
     trainer = TrainerConfig(epochs=30, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
     return DaggerProfile(
         name="quick",
@@ -188,7 +191,7 @@ def quick_profile() -> DaggerProfile:
             trainer=trainer,
             recon_grid=8,
         ),
-        eval_flights=12,
+        eval_flights=QUICK_EVAL_FLIGHTS,
         ross2013=sized_ross2013(QUICK_SIDE),
         dronet=sized_dronet(QUICK_SIDE, dataclasses.replace(trainer, epochs=QUICK_DRONET_EPOCHS, lr=3e-4)),
         policy=PolicyTrainConfig(
