@@ -106,7 +106,7 @@ def test_every_example_parses() -> None:
 
 
 PARSED_ONLY = {
-    "orchardnav dagger --workdir runs/q --profile quick": "the quick profile: about 18 min",
+    "orchardnav dagger --workdir runs/q --profile quick": "the quick profile: about 16 min",
     "orchardnav dagger --workdir runs/p --profile paper --workers 16": "the paper's scale, a GPU machine",
     "orchardnav dagger --workdir runs/paper --profile paper --backend ray --address ray://HEAD:10001":
         "a Ray cluster",
@@ -116,6 +116,8 @@ PARSED_ONLY = {
     "orchardnav reproduce --workdir runs/rq --profile quick --seeds 3": "a whole reproduction: hours",
     "orchardnav eval calibrate --out runs/calibration --rows 0,2,4,5,7 --seed 0":
         "the instrument's calibration: 240 flights, about 26 min (a tiny one runs in tests/eval)",
+    "orchardnav eval calibrate --out runs/calibration-1.0 --rows 0,2,4,5,7 --seed 0 --speed 1.0":
+        "the instrument's calibration at 1.0 m/s: 240 flights (a tiny one runs in tests/eval)",
     "orchardnav train baseline ross2013 --data runs/ds --out runs/ross2013": "a full fit: minutes",
     "orchardnav train baseline dronet --data runs/ds --out runs/dronet": "a full fit: minutes",
     "orchardnav train baseline dronet-pretrained --weights PATH/model_weights.h5 --out runs/dronet-pre":
