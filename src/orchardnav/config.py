@@ -20,8 +20,8 @@ INSTRUMENT_VERSION = 2
 """Version of the measuring instrument: the simulated pilot's rules and steering and the orchard
 generator, which decide every intervention rate and distance. Saved in every loop's profile; a
 workdir made with another version is refused, not mixed (2: the pilot looks ahead along the
-drone's path, steers a damped line and never turns the drone across the lane to dodge a tree;
-lanes a centred drone can pass; the paper's row lengths)."""
+drone's path, steers a damped line, never turns the drone across the lane to dodge a tree and
+slows it near trees; lanes a centred drone can pass; the paper's row lengths)."""
 
 
 def to_dict(obj: Any) -> Any:

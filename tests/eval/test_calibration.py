@@ -34,14 +34,8 @@ def test_calibrate_refuses_an_unknown_preset_and_a_bad_builtin_before_making_any
         assert res.exit_code != 0 and not (tmp_path / "o").exists()
 
 
-NOT_MET_AT_1_M_S = pytest.mark.xfail(
-    strict=True, reason="docs/dagger.md, 'Not met yet': at 1.0 m/s the pilot, which only steers, lets a "
-                        "reference controller hit a tree (1 of 36 watched flights here)")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("speed, seasons", [(0.6, ("spring", "autumn")),
-                                            pytest.param(1.0, ("summer", "winter"), marks=NOT_MET_AT_1_M_S)])
+@pytest.mark.parametrize("speed, seasons", [(0.6, ("spring", "autumn")), (1.0, ("summer", "winter"))])
 def test_with_the_pilot_watching_no_reference_controller_ever_hits_a_tree(tmp_path, speed, seasons):
     """The instrument's promise, on a seed and rows the calibration table does not use, at the
     slowest and the fastest speed: the pilot alone completes every row, and no bad controller

@@ -302,9 +302,9 @@ def test_the_pilot_does_not_steer_into_a_tree_it_sees_coming():
 def test_to_dodge_a_tree_the_pilot_never_turns_the_drone_across_the_lane():
     """57° off the lane at 1 m/s, a canopy 2.4 m away on the right front (a calibration flight
     of builtin:random at 1 m/s, mixed, spring, row 4, as the pilot saw it): a spin further from
-    the lane predicts the clearest path (it curls up on itself; flown, it hit the tree), but the
-    pilot picks among the commands that leave the nose within ±90° of the lane at the horizon
-    (`AVOID_MAX_HEADING`), and turns back along the lane (flown, that passed it)."""
+    the lane predicts the clearest path (it curls up on itself; flown, it hit the tree), but a
+    nose this far off the lane is not turned further away past ±90° at the horizon
+    (`AVOID_MAX_HEADING`): the pilot turns back along the lane (flown, that passed it)."""
     from types import SimpleNamespace
 
     from orchardnav.pilot.shared_control import AVOID_COMMANDS, AVOID_MAX_HEADING, SimulatedPilot
@@ -322,3 +322,46 @@ def test_to_dodge_a_tree_the_pilot_never_turns_the_drone_across_the_lane():
     assert abs(view.yaw - rate * PATH_HORIZON_S) > AVOID_MAX_HEADING  # and turns it across the lane
     chosen = SimulatedPilot()._clear_of_trees(1.0, view)  # the expert turns back along the lane
     assert chosen > 0 and abs(view.yaw + chosen * rate * PATH_HORIZON_S) <= AVOID_MAX_HEADING
+
+
+def test_from_a_nose_along_the_lane_a_full_turn_away_is_still_a_dodge():
+    """Only a nose already `AVOID_OFF_LANE` off the lane is kept from turning further away: from
+    3° off, a full turn (90° more at the horizon) is allowed, as it must be to dodge a branch
+    straight ahead; from 57° off, it is not, and a turn that ends within 90° still is."""
+    from orchardnav.pilot.shared_control import _across_the_lane
+
+    rate = math.radians(45.0)
+    assert not _across_the_lane(math.radians(3.0), rate)
+    assert not _across_the_lane(math.radians(3.0), -rate)
+    assert _across_the_lane(math.radians(-57.0), -rate)
+    assert not _across_the_lane(math.radians(-57.0), -0.25 * rate)  # ends at −79.5°
+    assert not _across_the_lane(math.radians(-57.0), rate)  # the turn back
+
+
+@pytest.mark.parametrize("preset, season, controller", [
+    ("walnut", "autumn", "builtin:straight"),
+    ("almond", "spring", "builtin:random"),
+])
+def test_at_1_m_s_the_pilot_saves_flights_that_ended_in_a_tree(preset, season, controller):
+    """Two calibration flights at 1.0 m/s that ended in a tree with the pilot watching
+    (``docs/dagger.md``; seed 15838, 30 m of row 2, 64 px): walnut, a branch 1.35 m ahead of the
+    start, a full turn away was ruled out; almond, the random walk turns the drone 48° towards a
+    tree row and no turn keeps the clearance. The pilot flies both to the row's end, and the
+    almond flight only because it slows the drone while it dodges (`PilotConfig.brake_speed`)."""
+    from orchardnav.config import to_dict
+    from orchardnav.models.builtin import builtin_controller
+    from orchardnav.sim.env import OrchardRowEnv
+    from orchardnav.world import FlightConditions
+
+    cond = FlightConditions(preset=preset, season=season, row=2, row_length=30.0, speed=1.0)
+    cfg = SimConfig(image_width=64, image_height=64)
+    outcomes = []
+    for pilot_cfg in (PilotConfig(), PilotConfig(brake_speed=None)):
+        env = OrchardRowEnv(sim_config=cfg, conditions=cond)
+        pilot = SimulatedPilot(pilot_cfg, seed=15838, ctrl_dt=cfg.ctrl_dt)
+        log = fly(env, builtin_controller(controller), pilot, seed=15838, options=to_dict(cond))
+        outcomes.append(log.outcome)
+        env.close()
+    assert outcomes[0] == "complete"
+    if preset == "almond":
+        assert outcomes[1] == "collision"

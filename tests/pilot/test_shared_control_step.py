@@ -50,8 +50,10 @@ class _Sim:
 class _Pilot:
     """The simulated pilot without the expert: commands 0.5, a real take-over model."""
 
-    def __init__(self, cfg: InterventionConfig | None = None, seed: int = 0) -> None:
+    def __init__(self, cfg: InterventionConfig | None = None, seed: int = 0,
+                 limit: float | None = None) -> None:
         self.watch = WatchingPilot(cfg or InterventionConfig(), np.random.default_rng(seed), DT)
+        self.limit = limit
 
     def reset(self) -> None:
         self.watch.reset()
@@ -61,6 +63,9 @@ class _Pilot:
 
     def demo_perturbation(self, sim: Any) -> float:
         return 0.0
+
+    def speed_limit(self) -> float | None:
+        return self.limit
 
 
 HEADINGS = [SAFE] * 5 + [UNSAFE] * 12 + [SAFE] * 40 + [UNSAFE] * 12 + [SAFE] * 40
@@ -175,3 +180,16 @@ def test_a_demonstration_is_the_pilot_s_on_every_tick():
     assert control.finish() == []
     with pytest.raises(ValueError, match="one pilot"):
         SharedControl(_Pilot()).step(sim, 0.0, person=True)  # type: ignore[arg-type]
+
+
+def test_a_pilot_that_slows_the_drone_slows_it_only_while_it_flies():
+    """`OrchardSim.slow_to` is the flying pilot's speed limit on its ticks, and None on the agent's
+    (the pilot's own wish while the agent flies does not reach the drone)."""
+    control, sim = SharedControl(_Pilot(limit=0.2)), _Sim()
+    for heading in HEADINGS:
+        sim.advance(heading)
+        tick = control.step(sim, -0.3)  # type: ignore[arg-type]
+        assert sim.slow_to == (0.2 if tick.pilot else None)
+    demo = SharedControl(_Pilot(limit=0.2), shared=False)
+    demo.step(sim)  # type: ignore[arg-type]
+    assert sim.slow_to == 0.2  # the pilot alone flies every tick

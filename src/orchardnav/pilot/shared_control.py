@@ -99,12 +99,26 @@ class PilotConfig:
     """A person does not steer into a tree they see coming: when the path the pilot's command
     would fly over `sim.geometry.PATH_HORIZON_S` comes nearer an obstacle than this, m, the pilot
     takes the command nearest its own whose path keeps this clearance (or, if none does, the
-    one that keeps the most), among those that leave the nose within ±90° of the lane's
-    direction at the horizon (`AVOID_MAX_HEADING`). 0 … −inf: the expert's command as it is."""
+    one that keeps the most), leaving out those that turn a nose already off the lane further
+    away, past ±90° of the lane's direction at the horizon (`AVOID_MAX_HEADING`). 0 … −inf: the
+    expert's command as it is."""
+    brake_speed: float | None = 0.2
+    """The flying pilot slows the drone as the path it steers comes near a tree, as a person at
+    the sticks pulls back: to this forward speed, m/s, at `avoid_clearance` or nearer (at
+    0.8–1.0 m/s a pilot that only steered let the drone hit trees, ``docs/dagger.md``); None: it
+    only steers, at the flight's speed."""
+    slow_gain: float = 2.0
+    """Each metre of the path's clearance above `avoid_clearance` allows this much more forward
+    speed above `brake_speed`, (m/s)/m: at 1 m/s the pilot slows within 0.55 m of a tree, at
+    0.6 m/s within 0.35 m."""
 
     def __post_init__(self) -> None:
         if not self.avoid_clearance < 1.0:
             raise ValueError(f"avoid_clearance must be < 1 m, got {self.avoid_clearance}")
+        if self.brake_speed is not None and not self.brake_speed >= 0:
+            raise ValueError(f"brake_speed must be ≥ 0 m/s or None, got {self.brake_speed}")
+        if not self.slow_gain >= 0:
+            raise ValueError(f"slow_gain must be ≥ 0 (m/s)/m, got {self.slow_gain}")
 
 
 AVOID_COMMANDS = tuple(float(c) for c in np.linspace(-1.0, 1.0, 9))
@@ -115,6 +129,19 @@ a command is a way out only if the nose is then within this of the lane's direct
 predicted path of a hard turn curls up on itself and looks clear of a tree the drone, its
 velocity lagging its nose, then flies into: at 1 m/s, 58° off the lane with a tree 1.4 m
 ahead, a spin away from the lane hit it where the turn back along the lane passed it.)"""
+
+
+AVOID_OFF_LANE = math.radians(30.0)
+"""How far off the lane's direction the nose must already be, rad, before a turn further away is
+no way out (`AVOID_MAX_HEADING`): from a nose along the lane, a full turn away is the dodge."""
+
+
+def _across_the_lane(heading: float, yaw_rate: float) -> bool:
+    """Whether turning at ``yaw_rate`` (rad/s) from ``heading`` (rad, from the lane's direction)
+    turns a nose already `AVOID_OFF_LANE` off it further away, past `AVOID_MAX_HEADING` at the
+    horizon."""
+    further = yaw_rate * heading > 0 and abs(heading) > AVOID_OFF_LANE
+    return further and abs(wrap_angle(heading + yaw_rate * PATH_HORIZON_S)) > AVOID_MAX_HEADING
 
 
 class SimulatedPilot:
@@ -133,12 +160,16 @@ class SimulatedPilot:
         self.watch = WatchingPilot(self.cfg.intervention, np.random.default_rng(seed), ctrl_dt)
         self._noise_rng = np.random.default_rng([seed, 1])
         self._noise = 0.0
+        self.clearance = math.inf
+        """How near a tree the path of the last `command` comes, m (`sim.geometry.path_clearance`);
+        a flying pilot slows the drone as it shrinks (`speed_limit`)."""
 
     def reset(self) -> None:
         """A new flight."""
         self.expert.reset()
         self.watch.reset()
         self._noise = 0.0
+        self.clearance = math.inf
 
     def demo_perturbation(self, sim: OrchardSim) -> float:
         """This tick's perturbation of a demonstration flight, command units (see `DemoNoiseConfig`).
@@ -156,6 +187,15 @@ class SimulatedPilot:
                                  cfg.lookahead)
         fade = (width - cfg.closed_width) / (cfg.open_width - cfg.closed_width)
         return self._noise * min(1.0, max(0.0, fade))
+
+    def speed_limit(self) -> float | None:
+        """The forward speed the pilot allows itself on the path of its last `command`, m/s:
+        ``brake_speed + slow_gain·(clearance − avoid_clearance)``, at least ``brake_speed``
+        (`PilotConfig`); None: it only steers."""
+        cfg = self.cfg
+        if cfg.brake_speed is None:
+            return None
+        return cfg.brake_speed + cfg.slow_gain * max(0.0, self.clearance - cfg.avoid_clearance)
 
     def command(self, sim: OrchardSim) -> float:
         """The pilot's command this tick, in [-1, 1] (expert plus stick noise), in whichever
@@ -175,8 +215,9 @@ class SimulatedPilot:
 
     def _clear_of_trees(self, command: float, v: Any) -> float:
         """``command``, or the nearest of `AVOID_COMMANDS` whose predicted path stays clear
-        (`PilotConfig.avoid_clearance`), in the lane's frame ``v``."""
+        (`PilotConfig.avoid_clearance`), in the lane's frame ``v``; sets `clearance`."""
         margin = self.cfg.avoid_clearance
+        self.clearance = math.inf
         if not margin > 0 or not len(v.circles):
             return command
         rate = math.radians(MAX_YAW_RATE_DEG)
@@ -184,18 +225,17 @@ class SimulatedPilot:
         def clear(c: float) -> float:
             return path_clearance(v.circles, predicted_path(v.pos, v.vel_world, c * rate))
 
-        if clear(command) >= margin:
+        self.clearance = clear(command)
+        if self.clearance >= margin:
             return command
         heading = float(v.yaw)
-        ways_out = [c for c in AVOID_COMMANDS
-                    if abs(wrap_angle(heading + c * rate * PATH_HORIZON_S)) <= AVOID_MAX_HEADING]
+        ways_out = [c for c in AVOID_COMMANDS if not _across_the_lane(heading, c * rate)]
         if not ways_out:  # already further off the lane than that: the turn back is the way out
             return command
         scored = [(clear(c), c) for c in ways_out]
-        safe = [c for d, c in scored if d >= margin]
-        if safe:
-            return min(safe, key=lambda c: abs(c - command))
-        return max(scored)[1]
+        safe = [(d, c) for d, c in scored if d >= margin]
+        self.clearance, chosen = min(safe, key=lambda dc: abs(dc[1] - command)) if safe else max(scored)
+        return chosen
 
     def wants_control(self, info: dict[str, Any], speed: float, alerted: bool = False) -> bool:
         """Watch one tick (``info`` from the env); True while the pilot flies. ``alerted``: a

@@ -56,6 +56,11 @@ class WatchfulPilot(Protocol):
         """This tick's perturbation of a demonstration, command units."""
         ...
 
+    def speed_limit(self) -> float | None:
+        """The forward speed the pilot slows the drone to while it flies, m/s, after its last
+        `command`; None: the flight's."""
+        ...
+
 
 @dataclass(frozen=True)
 class Takeover:
@@ -224,6 +229,7 @@ class SharedControl:
                 command = pilot_cmd = float(person_command)
             else:
                 command = max(-1.0, min(1.0, pilot_cmd + self.pilot.demo_perturbation(sim)))
+            self._slow(sim, True)
             self._ticks += 1
             return Control(True, command, pilot_cmd)
         wants = self._decide(row, sim.speed, sim.cfg.ctrl_dt, was, person, alarm, can_hand_back)
@@ -243,11 +249,17 @@ class SharedControl:
                 self._records[self._open] = replace(self._records[self._open], handback_s=float(sim.time))
                 self._open = None
         self.flying = wants
+        self._slow(sim, wants)
         if person is not None:
             pilot_cmd = float(person_command) if wants else math.nan
         agent = math.nan if agent_command is None else float(agent_command)
         self._ticks += 1
         return Control(wants, pilot_cmd if wants else agent, pilot_cmd, takeover, handback)
+
+    def _slow(self, sim: OrchardSim, pilot_flies: bool) -> None:
+        """A flying simulated pilot's speed limit this tick (`OrchardSim.slow_to`); otherwise the
+        flight's speed flies."""
+        sim.slow_to = self.pilot.speed_limit() if self.pilot is not None and pilot_flies else None
 
     def _decide(self, row: RowState, speed: float, dt: float, was: bool, person: bool | None, alarm: bool,
                 can_hand_back: bool) -> bool:

@@ -84,6 +84,9 @@ class OrchardSim:
         """Forward-speed setpoint of the current flight, body frame, m/s."""
         self.height = FlightConditions.height
         """Height setpoint of the current flight, m."""
+        self.slow_to: float | None = None
+        """A pilot at the sticks slowing the drone: `step` flies at most this forward speed, m/s,
+        instead of ``speed``; None: the flight's speed (set by `pilot.step.SharedControl`)."""
         self.time = 0.0
         self.collided = False
         self.last_command = 0.0
@@ -116,6 +119,7 @@ class OrchardSim:
         ``direction`` −1 starts at the row's far end, flying towards −x."""
         self.enter_lane(lane, direction)
         self.speed, self.height = float(speed), float(height)
+        self.slow_to = None
         mujoco.mj_resetData(self.model, self.data)
         y = self.lane_y + rng.uniform(-lateral_jitter, lateral_jitter)
         yaw = rng.uniform(-yaw_jitter, yaw_jitter) + (0.0 if direction == 1 else math.pi)
@@ -174,12 +178,13 @@ class OrchardSim:
 
     def step(self, command: float) -> None:
         """Fly one control tick with the yaw-rate ``command`` in [-1, 1] (clipped), holding the
-        flight's forward speed and height."""
+        flight's forward speed (or ``slow_to``, when lower) and height."""
         if not math.isfinite(command):
             raise ValueError(f"command must be finite, got {command}")
         command = max(-1.0, min(1.0, float(command)))
         self.last_command = command
-        self.fly(command * math.radians(self.cfg.max_yaw_rate_deg), self.speed, 0.0, self.height)
+        speed = self.speed if self.slow_to is None else min(self.speed, self.slow_to)
+        self.fly(command * math.radians(self.cfg.max_yaw_rate_deg), speed, 0.0, self.height)
 
     def fly(self, yaw_rate: float, speed: float, lateral: float, height: float) -> None:
         """Fly one control tick on explicit setpoints: ``yaw_rate`` rad/s (+ left), ``speed``
