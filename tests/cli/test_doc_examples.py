@@ -118,6 +118,8 @@ PARSED_ONLY = {
         "the instrument's calibration: 240 flights, about 26 min (a tiny one runs in tests/eval)",
     "orchardnav eval calibrate --out runs/calibration-1.0 --rows 0,2,4,5,7 --seed 0 --speed 1.0":
         "the instrument's calibration at 1.0 m/s: 240 flights (a tiny one runs in tests/eval)",
+    "orchardnav eval calibrate --out runs/calibration-0.8 --rows 0,2,4,5,7 --seed 0 --speed 0.8":
+        "the instrument's calibration at 0.8 m/s: 240 flights (a tiny one runs in tests/eval)",
     "orchardnav train baseline ross2013 --data runs/ds --out runs/ross2013": "a full fit: minutes",
     "orchardnav train baseline dronet --data runs/ds --out runs/dronet": "a full fit: minutes",
     "orchardnav train baseline dronet-pretrained --weights PATH/model_weights.h5 --out runs/dronet-pre":
