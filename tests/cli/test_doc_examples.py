@@ -115,7 +115,7 @@ PARSED_ONLY = {
         "a person, a gamepad",
     "orchardnav reproduce --workdir runs/rq --profile quick --seeds 3": "a whole reproduction: hours",
     "orchardnav eval calibrate --out runs/calibration --rows 0,2,4,5,7 --seed 0":
-        "the instrument's calibration: 240 flights, about 26 min (a tiny one runs in tests/eval)",
+        "the instrument's calibration: 240 flights, about 30 min (a tiny one runs in tests/eval)",
     "orchardnav eval calibrate --out runs/calibration-1.0 --rows 0,2,4,5,7 --seed 0 --speed 1.0":
         "the instrument's calibration at 1.0 m/s: 240 flights (a tiny one runs in tests/eval)",
     "orchardnav eval calibrate --out runs/calibration-0.8 --rows 0,2,4,5,7 --seed 0 --speed 0.8":
