@@ -22,6 +22,7 @@ from orchardnav.imitation import (
     run_dagger,
     tiny_profile,
 )
+from orchardnav.imitation.profile import with_schedule
 from orchardnav.keys import PILOT
 
 pytestmark = pytest.mark.filterwarnings("ignore:no validation set")
@@ -140,8 +141,24 @@ def test_flights_of_an_iteration_are_deterministic():
     assert np.unique([s.key for s in a]).size == len(a)
 
 
-def test_every_iteration_flies_the_same_flights_as_the_last():
+def test_every_iteration_flies_new_flights_in_the_iterations_seasons():
     profile = quick_profile()
+    by_iteration = [flight_specs(profile, k, "r") for k in (1, 2, 3, "final")]
+    seeds = [s.seed for specs in by_iteration for s in specs]
+    demo_seeds = {s.seed for s in flight_specs(profile, 0, None)}
+    assert len(set(seeds)) == len(seeds) and not demo_seeds & set(seeds)
+    assert all([s.conditions.row for s in specs] == list(profile.rows) for specs in by_iteration)
+    # The paper's schedule: demonstrations in summer and autumn, the iterations in autumn and winter.
+    assert {s.conditions.season for s in flight_specs(profile, 0, None)} == {"summer", "autumn"}
+    assert all({s.conditions.season for s in specs} == {"autumn", "winter"} for specs in by_iteration)
+    # A row is flown in the other season by the next iteration.
+    assert [s.conditions.season for s in by_iteration[0]] != [s.conditions.season for s in by_iteration[1]]
+    everywhere = with_schedule(profile, "all")
+    assert {s.conditions.season for s in flight_specs(everywhere, 0, None)} == set(profile.seasons)
+
+
+def test_replayed_flights_are_the_same_every_iteration():
+    profile = dataclasses.replace(quick_profile(), replay_flights=True, iteration_seasons=())
     by_iteration = [flight_specs(profile, k, "r") for k in (1, 2, 3, "final")]
     fields = [[(s.conditions, s.seed) for s in specs] for specs in by_iteration]
     assert all(f == fields[0] for f in fields)
@@ -156,17 +173,30 @@ def test_condition_plan_takes_the_seasons_in_turn():
     plan = condition_plan(quick_profile(), 18, [0, 0])
     assert [c[0] for c in plan[:3]] == ["summer", "autumn", "winter"]
     assert len(set(plan)) == 18  # 3 seasons × 3 times × 2 weathers, none repeated
+    shifted = condition_plan(quick_profile(), 3, [0, 0], start=1)
+    assert [c[0] for c in shifted] == ["autumn", "winter", "summer"]
 
 
 def test_a_row_flown_again_is_flown_in_another_season():
-    profile = dataclasses.replace(quick_profile(), rollout_flights_per_row=3)
-    specs = flight_specs(profile, 1, "r")
-    for row in profile.rows:
-        seasons = [s.conditions.season for s in specs if s.conditions.row == row]
-        assert sorted(seasons) == sorted(profile.seasons), (row, seasons)
-    # One flight a row (the quick profile): the plan it always had.
-    one = flight_specs(quick_profile(), 1, "r")
+    profile = dataclasses.replace(quick_profile(), rollout_flights_per_row=3, iteration_seasons=())
+    for replay in (False, True):
+        specs = flight_specs(dataclasses.replace(profile, replay_flights=replay), 1, "r")
+        for row in profile.rows:
+            seasons = [s.conditions.season for s in specs if s.conditions.row == row]
+            assert sorted(seasons) == sorted(profile.seasons), (row, seasons)
+    # One flight a row, replayed: the plan it always had.
+    replayed = dataclasses.replace(quick_profile(), replay_flights=True, iteration_seasons=())
+    one = flight_specs(replayed, 1, "r")
     assert [s.conditions.season for s in one] == ["summer", "autumn", "winter"] * 2
+
+
+def test_a_schedule_is_named_and_checked():
+    with pytest.raises(OrchardNavError, match="one of paper, all"):
+        with_schedule(quick_profile(), "spring")
+    with pytest.raises(ValueError, match="demo_seasons must be among"):
+        dataclasses.replace(quick_profile(), demo_seasons=("spring",))
+    with pytest.raises(ValueError, match="eval_reference"):
+        dataclasses.replace(quick_profile(), eval_reference=("runs/x",))
 
 
 def test_the_papers_policy_fitting_is_one_call_away():

@@ -32,7 +32,7 @@ PROFILE_STYLE = FlagStyle(
     unprefixed=("conditions",),
     only=("controller", "iterations", "conditions", "demo_flights_per_row", "vae_flights_per_row",
           "rollout_flights_per_row", "eval_flights_per_row", "eval_flights", "retrain_vae",
-          "finetune_vae_epochs", "seed"),
+          "finetune_vae_epochs", "replay_flights", "seed"),
     hidden=frozenset({("conditions", k) for k in ("row", "season", "time_of_day", "weather")}),
 )
 """The loop's scale and seed, and what every flight shares (orchard, row length, speed, height);
@@ -44,10 +44,16 @@ def _pct(v: float | None) -> str:
 
 
 def _table(summary: dict) -> str:
+    """The loop's summary as text: the training flights' rates per iteration, and each fitted
+    policy's evaluation flights (all, training rows, unseen rows; distance alone), then the
+    reference controllers' rate on the same evaluation flights."""
     evaluated = any(r.get("eval_intervention_rate") is not None for r in summary["iterations"])
+    split = any(r.get("eval_rate_unseen_rows") is not None for r in summary["iterations"])
     lines = [f"{'iteration':>9}  {'flights':>7}  {'interv. rate':>12}  {'per 100 m':>9}  "
              f"{'m between failures':>18}  {'collisions':>10}  {'demos added':>11}"
-             + (f"  {'eval: watched rate':>18}  {'alone m':>7}" if evaluated else "")]
+             + (f"  {'eval: watched rate':>18}" if evaluated else "")
+             + (f"  {'train rows':>10}  {'unseen rows':>11}" if split else "")
+             + (f"  {'alone m':>7}" if evaluated else "")]
     for r in summary["iterations"]:
         rate = "-" if r["intervention_rate"] is None else f"{100 * r['intervention_rate']:.1f} %"
         per = "-" if r["interventions_per_100m"] is None else f"{r['interventions_per_100m']:.2f}"
@@ -57,11 +63,26 @@ def _table(summary: dict) -> str:
         line = (f"{r['iteration']!s:>9}  {r['flights']:>7}  {rate:>12}  {per:>9}  {mdbf:>18}  "
                 f"{r['collisions']:>10}  {demos:>11}")
         if evaluated:
+            line += f"  {_pct(r.get('eval_intervention_rate')):>18}"
+        if split:
+            train, unseen = _pct(r.get("eval_rate_training_rows")), _pct(r.get("eval_rate_unseen_rows"))
+            line += f"  {train:>10}  {unseen:>11}"
+        if evaluated:
             alone = "-" if r.get("alone_distance_m") is None else f"{r['alone_distance_m']:.1f}"
-            line += f"  {_pct(r.get('eval_intervention_rate')):>18}  {alone:>7}"
+            line += f"  {alone:>7}"
         lines.append(line)
+    lines.append("interv. rate: the agent's training flights of that iteration, flown by the policy "
+                 "fitted before it (new flights each iteration unless replay_flights)")
     if evaluated:
-        lines.append("eval: the policy fitted at that iteration, on its own flights (watched, and alone)")
+        lines.append("eval: the policy fitted at that iteration, on the run's evaluation flights, which "
+                     "no policy trains on (watched, and alone)")
+    for name, ref in summary.get("references", {}).items():
+        if ref.get("eval_intervention_rate") is not None:
+            where = (f" (train rows {_pct(ref['eval_rate_training_rows'])}, unseen rows "
+                     f"{_pct(ref['eval_rate_unseen_rows'])})" if ref.get("eval_rate_unseen_rows") is not None
+                     else "")
+            lines.append(f"{name} on the same evaluation flights, watched: "
+                         f"{_pct(ref['eval_intervention_rate'])}{where}")
     return "\n".join(lines)
 
 
@@ -77,7 +98,13 @@ def run(workdir: Path, profile: DaggerProfile, workers: Workers, progress: bool)
 def chosen_profile(kw: dict[str, Any], values: dict[str, Any], style: FlagStyle) -> DaggerProfile:
     """The named profile, its camera side and the paper's policy fitting if asked, then the
     flags given."""
-    from orchardnav.imitation.profile import get_profile, paper_policy, with_camera, with_memory
+    from orchardnav.imitation.profile import (
+        get_profile,
+        paper_policy,
+        with_camera,
+        with_memory,
+        with_schedule,
+    )
 
     base = get_profile(kw["profile"])
     if kw.get("pilot", "default") != "default" and not kw["pilot"].startswith("human"):
@@ -88,6 +115,8 @@ def chosen_profile(kw: dict[str, Any], values: dict[str, Any], style: FlagStyle)
         base = with_camera(base, kw["camera"])
     if kw["paper_policy"]:
         base = paper_policy(base)
+    if kw.get("schedule") is not None:
+        base = with_schedule(base, kw["schedule"])
     if kw.get("memory") is not None or kw.get("memory_stride") is not None:
         base = with_memory(base, kw.get("memory") or base.policy.model.history, kw.get("memory_stride"))
     profile = build_config(DaggerProfile, None, values, base, style)
@@ -154,6 +183,10 @@ PAPER_POLICY = param("paper_policy", bool, typer.Option(
     False, "--paper-policy", help="Fit the policy as the paper: one MLP, early stopping on held-out "
                                   "episodes (the quick profile fits five on every episode; "
                                   "docs/learning.md)."))
+SCHEDULE = param("schedule", str | None, typer.Option(
+    None, "--schedule", help="Seasons of the flights: paper (demonstrations in summer and autumn, "
+                             "iterations in autumn and winter, evaluation in all) or all (every "
+                             "flight in any season); default: the profile's (quick, paper: paper)."))
 MEMORY = param("memory", int | None, typer.Option(
     None, "--memory", help="Latents the VAE policy reads: this tick's and N-1 earlier ones "
                            "(PolicyConfig.history; default: the profile's, 1, no memory; "
@@ -174,6 +207,7 @@ dagger = command_with_flags(
         ADDRESS,
         CAMERA,
         PAPER_POLICY,
+        SCHEDULE,
         MEMORY,
         MEMORY_STRIDE,
         PILOT,

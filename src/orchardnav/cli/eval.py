@@ -21,6 +21,7 @@ from orchardnav.cli.dagger import (
     PAPER_POLICY,
     PILOT,
     PROFILE_STYLE,
+    SCHEDULE,
     chosen_profile,
 )
 from orchardnav.cli.flags import (
@@ -111,6 +112,7 @@ app.command("seeds")(command_with_flags(
         ADDRESS,
         CAMERA,
         PAPER_POLICY,
+        SCHEDULE,
         MEMORY,
         MEMORY_STRIDE,
         PILOT,

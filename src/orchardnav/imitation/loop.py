@@ -18,7 +18,8 @@ Workdir layout::
     W/iter_K/flights/     per flight: <key>.json (spec, metrics), <key>.npz (track)
     W/iter_K/aggregate.json, vae/ (iteration 0), policy/, metrics.json, maps/<key>.png
     W/iter_K/eval/        with eval_flights: the policy fitted at K flown watched and alone
-    W/final/              the last policy flown once more (evaluation, not aggregated)
+    W/final/              the last policy's training-row flights (new ones; evaluation, not aggregated)
+    W/reference/<name>/   with eval_reference: a built-in controller on the evaluation flights, watched
     W/summary.json        written last: intervention rate per iteration; its presence = finished
     W/intervention_rate.png, W/commands.png
 """
@@ -41,9 +42,9 @@ from orchardnav.eval.backend import Workers, as_backend
 from orchardnav.eval.metrics import alone_metrics, command_histogram, pooled_metrics
 from orchardnav.eval.plots import command_histograms, flight_map, intervention_boxplot
 from orchardnav.eval.rollout import Flier, FlightResult
-from orchardnav.imitation.plan import EVAL_DIR, FINAL, iteration_dir
+from orchardnav.imitation.plan import EVAL_DIR, FINAL, iteration_dir, reference_dir
 from orchardnav.imitation.profile import DaggerProfile
-from orchardnav.imitation.steps import aggregate, evaluate_policy, fit, label, roll_out
+from orchardnav.imitation.steps import aggregate, evaluate_policy, evaluate_reference, fit, label, roll_out
 from orchardnav.lock import LOCK_NAME, FolderLock
 from orchardnav.paths import make_folder, resolved_path, stored_path
 from orchardnav.progress import progress_bar
@@ -81,15 +82,24 @@ def iteration_metrics(results: list[FlightResult], counts: dict[str, int] | None
     return doc
 
 
-def eval_metrics(results: list[FlightResult]) -> dict[str, Any]:
-    """A policy's evaluation metrics JSON: its watched flights pooled, its flights alone."""
+def eval_metrics(results: list[FlightResult], training_rows: tuple[int, ...] = ()) -> dict[str, Any]:
+    """A policy's evaluation metrics JSON: its watched flights pooled (and, where some fly rows
+    outside ``training_rows``, pooled over the training rows and over the unseen rows apart),
+    its flights alone."""
     watched = [r for r in results if r.spec.mode == "shared"]
     alone = [r for r in results if r.spec.mode == "alone"]
-    return {
+    doc = {
         "flights": [flight_entry(r) for r in results],
         "watched": pooled_metrics([r.metrics for r in watched]),
-        "alone": alone_metrics([r.metrics for r in alone]),
     }
+    seen = [r for r in watched if r.spec.conditions.row in training_rows]
+    unseen = [r for r in watched if r.spec.conditions.row not in training_rows]
+    if training_rows and seen and unseen:
+        doc["watched_training_rows"] = pooled_metrics([r.metrics for r in seen])
+        doc["watched_unseen_rows"] = pooled_metrics([r.metrics for r in unseen])
+    if alone:
+        doc["alone"] = alone_metrics([r.metrics for r in alone])
+    return doc
 
 
 def draw_maps(results: list[FlightResult], folder: Path) -> None:
@@ -267,8 +277,13 @@ def run_iteration(
     if profile.eval_flights and not (here / EVAL_DIR / "metrics.json").exists():
         results = evaluate_policy(profile, k, workdir, fitted, workers, progress, flier)
         draw_maps(results, here / EVAL_DIR / "maps")
-        write_json(here / EVAL_DIR / "metrics.json",
-                   {"iteration": k, "policy": stored_path(fitted, workdir), **eval_metrics(results)})
+        write_json(here / EVAL_DIR / "metrics.json", {"iteration": k, "policy": stored_path(fitted, workdir),
+                                                       **eval_metrics(results, profile.rows)})
+    for name in profile.eval_reference if k == 0 else ():
+        there = reference_dir(workdir, name)
+        if profile.eval_flights and not (there / "metrics.json").exists():
+            results = evaluate_reference(profile, name, there, workers, progress, flier)
+            write_json(there / "metrics.json", {"controller": name, **eval_metrics(results, profile.rows)})
     return fitted
 
 
@@ -298,21 +313,25 @@ def summarize(workdir: str | Path) -> dict[str, Any]:
             "policy": doc.get("policy_fitted"),
             **_eval_summary(workdir / name / EVAL_DIR / "metrics.json"),
         })
+    references = {name: _eval_summary(reference_dir(workdir, name) / "metrics.json")
+                  for name in profile.eval_reference}
     return {"profile": profile.name, "controller": profile.controller,
-            "iterations": rows}
+            "iterations": rows, "references": references}
 
 
 def _eval_summary(path: Path) -> dict[str, Any]:
-    """The summary's entries for a policy's evaluation flights (None where there were none)."""
-    if not path.exists():
-        return {"eval_intervention_rate": None, "eval_intervention_rates": None,
-                "alone_distance_m": None, "alone_distances_m": None, "alone_completed": None}
-    doc = json.loads(path.read_text())
-    return {"eval_intervention_rate": doc["watched"]["intervention_rate"],
-            "eval_intervention_rates": doc["watched"]["intervention_rates"],
-            "alone_distance_m": doc["alone"]["distance_m_mean"],
-            "alone_distances_m": doc["alone"]["distances_m"],
-            "alone_completed": doc["alone"]["completed"]}
+    """The summary's entries for a policy's evaluation flights (None where there were none):
+    the watched rate (pooled, per flight, and over the training rows and the unseen rows when
+    the flights fly both) and the distance alone."""
+    doc = json.loads(path.read_text()) if path.exists() else {}
+    watched, alone = doc.get("watched", {}), doc.get("alone", {})
+    return {"eval_intervention_rate": watched.get("intervention_rate"),
+            "eval_intervention_rates": watched.get("intervention_rates"),
+            "eval_rate_training_rows": doc.get("watched_training_rows", {}).get("intervention_rate"),
+            "eval_rate_unseen_rows": doc.get("watched_unseen_rows", {}).get("intervention_rate"),
+            "alone_distance_m": alone.get("distance_m_mean"),
+            "alone_distances_m": alone.get("distances_m"),
+            "alone_completed": alone.get("completed")}
 
 
 def metrics_paths(workdir: Path) -> list[Path]:

@@ -15,6 +15,7 @@ from typing import Any
 from orchardnav.config import INSTRUMENT_VERSION
 from orchardnav.errors import OrchardNavError
 from orchardnav.keys import STATE_NAMES
+from orchardnav.models.builtin import is_builtin
 from orchardnav.models.dronet import DroNetConfig
 from orchardnav.models.features import Ross2013FeatureConfig
 from orchardnav.models.policy import PolicyConfig
@@ -55,6 +56,14 @@ class DaggerProfile:
     """Times of day drawn from."""
     weathers: tuple[str, ...] = ("sunny", "cloudy")
     """Weathers drawn from."""
+    demo_seasons: tuple[str, ...] = ()
+    """Seasons of iteration 0's demonstration flights (paper: summer and autumn); empty: `seasons`.
+    The VAE-only flights and the evaluation flights are drawn from all of `seasons`."""
+    iteration_seasons: tuple[str, ...] = ()
+    """Seasons of the agent's flights of iterations ≥ 1 (paper: autumn and winter); empty: `seasons`."""
+    replay_flights: bool = False
+    """Fly the same flights every iteration (same seeds, start poses, disturbances and
+    conditions), the final flights too: the ablation of the paper's new flights per iteration."""
     demo_flights_per_row: int = 1
     """Iteration 0: pilot flights per row whose ticks are the initial demonstrations."""
     vae_flights_per_row: int = 4
@@ -67,6 +76,12 @@ class DaggerProfile:
     """Evaluation flights of every fitted policy (iterations 0…N): each flown twice, alone and
     under the pilot's watch, on the same rows, conditions and seeds for every policy, apart from
     the training flights; measured, not aggregated. 0: none."""
+    eval_reference: tuple[str, ...] = ()
+    """Reference controllers (``builtin:straight``…) flown watched on the evaluation flights
+    once per run, for the policies' rates to be read against (``W/reference/``)."""
+    eval_rows: tuple[int, ...] = ()
+    """Rows the evaluation flights turn over, training rows and unseen ones alike (the mixed
+    orchard's 6 and 7 are never trained on); empty: the training rows."""
     retrain_vae: bool = False
     """Refit the VAE from scratch on all frames every iteration (the paper fits it once)."""
     finetune_vae_epochs: int = 0
@@ -106,6 +121,14 @@ class DaggerProfile:
             raise ValueError(f"rollout_flights_per_row must be ≥ 1, got {self.rollout_flights_per_row}")
         if not (self.seasons and self.times_of_day and self.weathers):
             raise ValueError("seasons, times_of_day and weathers must each name at least one")
+        for name in ("demo_seasons", "iteration_seasons"):
+            if not set(getattr(self, name)) <= set(self.seasons):
+                raise ValueError(f"{name} must be among seasons {self.seasons}, got {getattr(self, name)}")
+        for name in self.eval_reference:
+            if not is_builtin(name):
+                raise ValueError(f"eval_reference names built-in controllers (builtin:…), got {name!r}")
+        if self.eval_rows and min(self.eval_rows) < 0:
+            raise ValueError(f"eval_rows must be lane indices ≥ 0, got {self.eval_rows}")
         for s in self.seasons:  # every planned flight's conditions must be valid
             for t in self.times_of_day:
                 for w in self.weathers:
@@ -125,11 +148,18 @@ class DaggerProfile:
 POLICY_STATE = tuple(name for name in STATE_NAMES if name != "yaw_rate")
 
 
+SCHEDULES = {"paper": (("summer", "autumn"), ("autumn", "winter")), "all": ((), ())}
+"""Named season schedules: (demonstration seasons, iteration seasons); empty: every season."""
+
+
 def paper_profile() -> DaggerProfile:
     """The paper's scale: 30 pilot flights of the six 73 m rows, six of them the initial
     demonstrations, three iterations, 128×128 frames. Meant for a GPU."""
+    demo, iterations = SCHEDULES["paper"]
     return DaggerProfile(
         name="paper",
+        demo_seasons=demo,
+        iteration_seasons=iterations,
         pilot=PilotConfig(),
         policy=PolicyTrainConfig(model=PolicyConfig(state_inputs=POLICY_STATE)),
     )
@@ -145,6 +175,9 @@ measures 64 against 96)."""
 QUICK_EVAL_FLIGHTS = 8
 """Evaluation flights of each fitted policy in the quick profile, each flown watched and alone
 (12 until the instrument's version 2: eight keep a seed of the loop within its time, ``README.md``)."""
+QUICK_EVAL_ROWS = (0, 1, 2, 3, 4, 5, 6, 7)
+"""The rows the quick profile's evaluation flights turn over: the six training rows, then the
+mixed orchard's unseen rows 6 and 7."""
 QUICK_DRONET_EPOCHS = 10
 """Epochs of DroNet's fit in the quick profile (``docs/reproduce.md`` says how it was sized)."""
 
@@ -178,9 +211,14 @@ def quick_profile() -> DaggerProfile:
     `paper_policy`) puts the paper's policy fitting back. Every fitted policy flies
     `QUICK_EVAL_FLIGHTS` evaluation flights."""
     trainer = TrainerConfig(epochs=30, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
+    demo, iterations = SCHEDULES["paper"]
     return DaggerProfile(
         name="quick",
         conditions=FlightConditions(row_length=20.0),
+        demo_seasons=demo,
+        iteration_seasons=iterations,
+        eval_rows=QUICK_EVAL_ROWS,
+        eval_reference=("builtin:straight",),
         demo_flights_per_row=1,
         vae_flights_per_row=0,
         sim=SimConfig(image_width=QUICK_SIDE, image_height=QUICK_SIDE),
@@ -279,3 +317,15 @@ def named_profile(profiles: dict[str, Any], name: str, overrides: dict[str, Any]
 def get_profile(name: str, **overrides: Any) -> DaggerProfile:
     """Profile ``name`` with top-level fields replaced (``iterations=…``, ``controller=…``)."""
     return named_profile(PROFILES, name, overrides)
+
+
+def with_schedule(profile: DaggerProfile, name: str) -> DaggerProfile:
+    """``profile`` with the season schedule ``name`` of `SCHEDULES`: ``paper`` (demonstrations in
+    summer and autumn, iterations in autumn and winter, as the paper's flights) or ``all``."""
+    if name not in SCHEDULES:
+        raise OrchardNavError(f"--schedule {name!r}: one of {', '.join(SCHEDULES)}")
+    demo, iterations = SCHEDULES[name]
+    try:
+        return dataclasses.replace(profile, demo_seasons=demo, iteration_seasons=iterations)
+    except ValueError as exc:
+        raise OrchardNavError(f"--schedule {name}: {exc}") from exc

@@ -8,9 +8,12 @@ ordinary one (resumable, refusing another profile).
 
 Per seed and iteration the table holds the intervention rate of the agent's training flights
 under the pilot's watch (iterations 1…N, and the final policy), and with ``eval_flights`` the
-evaluation of each fitted policy 0…N: its watched rate and its distance flown alone. Below it:
-mean and standard deviation over seeds, and Welch's t-test of the last iteration's per-flight
-rates against the first's, per seed and pooled over seeds.
+evaluation of each fitted policy 0…N: its watched rate (all evaluation flights, and the
+training rows and unseen rows apart), its distance flown alone, and the reference controllers'
+watched rate on the same flights. Below it: mean and standard deviation over seeds, Welch's
+t-test of the last iteration's per-flight rates against the first's, per seed and pooled over
+seeds, and paired t-tests over the evaluation flights of every seed: the last policy against
+policy 0 and against each reference.
 """
 
 from __future__ import annotations
@@ -25,13 +28,17 @@ import numpy as np
 
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.backend import Workers
-from orchardnav.eval.metrics import welch_ttest
+from orchardnav.eval.metrics import paired_ttest, welch_ttest
 from orchardnav.imitation.loop import run_dagger, write_json
 from orchardnav.imitation.profile import DaggerProfile
 from orchardnav.paths import make_folder
 
 SEEDS_FILE = "seeds.json"
 """The sweep's table (written after every seed's run has finished)."""
+
+
+SPLIT = ("eval_training_rows", "eval_unseen_rows")
+"""The table's evaluation rates over the training rows and over the unseen rows apart."""
 
 
 def seed_dir(workdir: Path, seed: int) -> Path:
@@ -79,6 +86,21 @@ def _ttest(first: list[float], last: list[float]) -> dict[str, float] | None:
     return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in res.items()}
 
 
+def _paired(per_seed: dict[str, dict[str, Any]], a: str, b: str) -> dict[str, Any] | None:
+    """Paired t-test of evaluation rates, ``a`` less ``b`` flight by flight, pooled over seeds
+    (None where a seed lacks either's per-flight rates)."""
+    diffs = []
+    for s in per_seed.values():
+        x, y = s["eval_rates"].get(a), s["eval_rates"].get(b)
+        if not x or not y or len(x) != len(y):
+            return None
+        diffs += [u - v for u, v in zip(x, y, strict=True)]
+    res = paired_ttest(diffs)
+    if res["t"] is None:
+        return None
+    return {**res, "mean_difference": float(np.mean(diffs)), "n": len(diffs)}
+
+
 def seed_table(workdir: str | Path, seeds: list[int]) -> dict[str, Any]:
     """The results of the seeds' finished runs in ``workdir`` (see the module's docstring).
 
@@ -95,14 +117,23 @@ def seed_table(workdir: str | Path, seeds: list[int]) -> dict[str, Any]:
         summary = json.loads(path.read_text())
         rows = {str(r["iteration"]): r for r in summary["iterations"]}
         its = sorted(int(k) for k in rows if k.isdigit())
-        entry: dict[str, Any] = {"rate": {}, "eval_rate": {}, "alone_m": {}, "rates": {}}
+        entry: dict[str, Any] = {"rate": {}, "eval_rate": {}, "eval_training_rows": {},
+                                 "eval_unseen_rows": {}, "alone_m": {}, "rates": {}, "eval_rates": {}}
         for k in its:
             r = rows[str(k)]
             if k > 0:
                 entry["rate"][f"iter_{k}"] = r["intervention_rate"]
                 entry["rates"][f"iter_{k}"] = r["intervention_rates"]
             entry["eval_rate"][f"policy_{k}"] = r.get("eval_intervention_rate")
+            entry["eval_rates"][f"policy_{k}"] = r.get("eval_intervention_rates")
+            entry["eval_training_rows"][f"policy_{k}"] = r.get("eval_rate_training_rows")
+            entry["eval_unseen_rows"][f"policy_{k}"] = r.get("eval_rate_unseen_rows")
             entry["alone_m"][f"policy_{k}"] = r.get("alone_distance_m")
+        for name, ref in summary.get("references", {}).items():
+            entry["eval_rate"][name] = ref.get("eval_intervention_rate")
+            entry["eval_rates"][name] = ref.get("eval_intervention_rates")
+            entry["eval_training_rows"][name] = ref.get("eval_rate_training_rows")
+            entry["eval_unseen_rows"][name] = ref.get("eval_rate_unseen_rows")
         if "final" in rows:
             entry["rate"]["final"] = rows["final"]["intervention_rate"]
             entry["rates"]["final"] = rows["final"]["intervention_rates"]
@@ -112,7 +143,8 @@ def seed_table(workdir: str | Path, seeds: list[int]) -> dict[str, Any]:
             if "final" in entry["rates"]:
                 entry["ttest_final_vs_first"] = _ttest(entry["rates"][first], entry["rates"]["final"])
         per_seed[str(seed)] = entry
-    keys = {what: list(next(iter(per_seed.values()))[what]) for what in ("rate", "eval_rate", "alone_m")}
+    what_keys = ("rate", "eval_rate", "eval_training_rows", "eval_unseen_rows", "alone_m")
+    keys = {what: list(next(iter(per_seed.values()))[what]) for what in what_keys}
     spread = {what: {k: _spread([per_seed[s][what].get(k) for s in per_seed]) for k in ks}
               for what, ks in keys.items()}
     pooled: dict[str, Any] = {}
@@ -124,6 +156,11 @@ def seed_table(workdir: str | Path, seeds: list[int]) -> dict[str, Any]:
         pooled["ttest_last_vs_first"] = _ttest(pool(iter_keys[0]), pool(iter_keys[-1]))
         if "final" in rate_keys:
             pooled["ttest_final_vs_first"] = _ttest(pool(iter_keys[0]), pool("final"))
+    policies = [k for k in keys["eval_rate"] if k.startswith("policy_")]
+    if len(policies) > 1:
+        last = policies[-1]
+        for against in [policies[0]] + [k for k in keys["eval_rate"] if not k.startswith("policy_")]:
+            pooled[f"paired_eval_{last}_vs_{against}"] = _paired(per_seed, last, against)
     return {"seeds": seeds, "columns": keys, "per_seed": per_seed, "spread": spread, "pooled": pooled}
 
 
@@ -134,6 +171,10 @@ def format_table(table: dict[str, Any]) -> str:
     evaluated = any(v is not None for s in table["per_seed"].values() for v in s["eval_rate"].values())
     if evaluated:
         head += [f"eval {k}" for k in cols["eval_rate"]] + [f"alone {k}" for k in cols["alone_m"]]
+    split = any(v is not None for s in table["per_seed"].values()
+                for v in s.get("eval_unseen_rows", {}).values())
+    if split:
+        head += [f"{where} {k}" for where in ("train rows", "unseen rows") for k in cols["eval_rate"]]
 
     def pct(v: float | None) -> str:
         return "-" if v is None else f"{100 * v:.1f} %"
@@ -147,6 +188,8 @@ def format_table(table: dict[str, Any]) -> str:
         if evaluated:
             line += [pct(s["eval_rate"][k]) for k in cols["eval_rate"]]
             line += [metres(s["alone_m"][k]) for k in cols["alone_m"]]
+        if split:
+            line += [pct(s[w][k]) for w in SPLIT for k in cols["eval_rate"]]
         lines.append(line)
     sp = table["spread"]
 
@@ -157,11 +200,19 @@ def format_table(table: dict[str, Any]) -> str:
     if evaluated:
         line += [both(sp["eval_rate"][k], pct) for k in cols["eval_rate"]]
         line += [both(sp["alone_m"][k], metres) for k in cols["alone_m"]]
+    if split:
+        line += [both(sp[w][k], pct) for w in SPLIT for k in cols["eval_rate"]]
     lines.append(line)
     widths = [max(len(row[i]) for row in lines) for i in range(len(head))]
     text = ["  ".join(c.rjust(w) for c, w in zip(row, widths, strict=True)) for row in lines]
     for name, res in table["pooled"].items():
-        if res is not None:
+        if res is None:
+            continue
+        if name.startswith("paired_eval_"):
+            a, b = name.removeprefix("paired_eval_").split("_vs_")
+            text.append(f"pooled over seeds, paired over {res['n']} evaluation flights, {a} less {b}: "
+                        f"{100 * res['mean_difference']:+.1f} points, t = {res['t']:.3f}, p = {res['p']:.4f}")
+        else:
             text.append(f"pooled over seeds, Welch {name.replace('_', ' ')}: t = {res['t']:.3f}, "
                         f"p = {res['p']:.4f}")
     return "\n".join(text)

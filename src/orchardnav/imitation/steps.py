@@ -23,7 +23,15 @@ from orchardnav.data.staging import add_episodes
 from orchardnav.errors import OrchardNavError
 from orchardnav.eval.backend import Workers
 from orchardnav.eval.rollout import Flier, FlightResult, RolloutConfig, run_flights
-from orchardnav.imitation.plan import EVAL_DIR, FINAL, VAE_ONLY_TAG, eval_specs, flight_specs, iteration_dir
+from orchardnav.imitation.plan import (
+    EVAL_DIR,
+    FINAL,
+    VAE_ONLY_TAG,
+    eval_specs,
+    flight_specs,
+    iteration_dir,
+    reference_specs,
+)
 from orchardnav.imitation.profile import DaggerProfile
 from orchardnav.models.checkpoint import CONFIG_FILE, RESUME_FILE, WEIGHTS_FILE
 from orchardnav.train import default_config, train_baseline
@@ -77,6 +85,21 @@ def evaluate_policy(
     return run_flights(specs, rollout_config(profile, record=False),
                        iteration_dir(Path(workdir), iteration) / EVAL_DIR, workers=workers,
                        progress=progress, desc=f"policy {iteration} evaluation flights", flier=flier)
+
+
+def evaluate_reference(
+    profile: DaggerProfile,
+    name: str,
+    out_dir: Path,
+    workers: Workers = None,
+    progress: bool = True,
+    flier: Flier | None = None,
+) -> list[FlightResult]:
+    """Fly the reference controller ``name`` (``builtin:…``) on the watched evaluation flights
+    (`plan.reference_specs`) into ``out_dir``, resuming finished ones; not recorded."""
+    return run_flights(reference_specs(profile, name), rollout_config(profile, record=False), out_dir,
+                       workers=workers, progress=progress, desc=f"{name} on the evaluation flights",
+                       flier=flier)
 
 
 def label(results: list[FlightResult]) -> dict[str, int]:
