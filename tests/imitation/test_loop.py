@@ -126,6 +126,13 @@ def test_profiles_plan_the_papers_scale():
     ticks_per_flight = (73.15 + 2.0) / paper.conditions.speed * paper.sim.ctrl_hz
     assert 100_000 < 30 * ticks_per_flight < 120_000  # ≈110k VAE images
     assert 20_000 < 6 * ticks_per_flight < 26_000  # ≈24k initial demonstrations
+    # The quick profile's VAE, as the paper's, reads five times the demonstrations' frames,
+    # from every season though the demonstrations fly summer and autumn only.
+    quick0 = flight_specs(quick_profile(), 0, None)
+    vae_only = [s for s in quick0 if "vae-only" in s.tags]
+    assert (len(quick0), len(vae_only)) == (30, 24)
+    assert {s.conditions.season for s in vae_only} == set(quick_profile().seasons)
+    assert {s.conditions.season for s in quick0 if not s.tags} == {"summer", "autumn"}
 
 
 def test_profile_checks_its_fields():
@@ -149,7 +156,7 @@ def test_every_iteration_flies_new_flights_in_the_iterations_seasons():
     assert len(set(seeds)) == len(seeds) and not demo_seeds & set(seeds)
     assert all([s.conditions.row for s in specs] == list(profile.rows) for specs in by_iteration)
     # The paper's schedule: demonstrations in summer and autumn, the iterations in autumn and winter.
-    assert {s.conditions.season for s in flight_specs(profile, 0, None)} == {"summer", "autumn"}
+    assert {s.conditions.season for s in flight_specs(profile, 0, None) if not s.tags} == {"summer", "autumn"}
     assert all({s.conditions.season for s in specs} == {"autumn", "winter"} for specs in by_iteration)
     # A row is flown in the other season by the next iteration.
     assert [s.conditions.season for s in by_iteration[0]] != [s.conditions.season for s in by_iteration[1]]

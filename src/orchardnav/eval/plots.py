@@ -89,7 +89,7 @@ def command_histograms(metrics_paths: Sequence[str | Path], path: str | Path) ->
 def seed_plot(table: dict, path: str | Path) -> Path:
     """A seed sweep (`imitation.seeds.seed_table`): the intervention rate per iteration, and with
     evaluation flights each policy's watched rate and distance alone; a line per seed, the mean
-    bold."""
+    bold; a reference controller on the same evaluation flights as a dashed line at its mean."""
     cols, seeds = table["columns"], table["per_seed"]
     panels = [("rate", "training flights: intervention rate (%)", 100.0)]
     if any(v is not None for s in seeds.values() for v in s["eval_rate"].values()):
@@ -97,7 +97,7 @@ def seed_plot(table: dict, path: str | Path) -> Path:
                    ("alone_m", "evaluation, alone: distance (m)", 1.0)]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False)
     for ax, (what, title, scale) in zip(axes[0], panels, strict=True):
-        keys = cols[what]
+        keys = [k for k in cols[what] if what != "eval_rate" or k.startswith("policy_")]
         x = np.arange(len(keys))
         for seed, s in seeds.items():
             y = [np.nan if s[what].get(k) is None else scale * s[what][k] for k in keys]
@@ -105,6 +105,11 @@ def seed_plot(table: dict, path: str | Path) -> Path:
         means = [table["spread"][what][k]["mean"] for k in keys]
         mean = [np.nan if m is None else scale * m for m in means]
         ax.plot(x, mean, color="k", linewidth=2.5, label="mean")
+        for ref in [k for k in cols[what] if k not in keys]:
+            m = table["spread"][what][ref]["mean"]
+            if m is not None:
+                ax.axhline(scale * m, color="0.4", linestyle="--", linewidth=1.2)
+                ax.annotate(ref, (x[-1], scale * m), fontsize=7, color="0.3", ha="right", va="bottom")
         ax.set_xticks(x, [k.replace("_", " ") for k in keys])
         ax.set_title(title, fontsize=9)
         ax.set_ylim(bottom=0)

@@ -2,7 +2,7 @@
 
 A profile is saved as ``profile.yaml`` in its workdir; a rerun must ask for the same one. The
 named profiles (`PROFILES`) are ``paper`` (the paper's scale, for a GPU), ``quick`` (a 2-core
-CPU, about 16 minutes on a quiet one) and ``tiny`` (seconds, for tests); their measured results are in
+CPU, about 18 minutes on a quiet one) and ``tiny`` (seconds, for tests); their measured results are in
 ``docs/dagger.md``.
 """
 
@@ -175,6 +175,16 @@ measures 64 against 96)."""
 QUICK_EVAL_FLIGHTS = 8
 """Evaluation flights of each fitted policy in the quick profile, each flown watched and alone
 (12 until the instrument's version 2: eight keep a seed of the loop within its time, ``README.md``)."""
+QUICK_INTERVENTION_WEIGHT = 0.3
+"""Loss weight of the take-overs' ticks against the demonstrations' in the quick policy's fit
+(the paper: 1): unweighted, their large commands make the policy steer harder on every frame
+and its rate on never-trained flights rises with each iteration (``docs/learning.md``)."""
+QUICK_VAE_FLIGHTS_PER_ROW = 4
+"""Pilot flights per row in the quick profile that feed its VAE only, in every season: with the
+demonstrations, five times their frames (the paper's VAE set is 4.7× its demonstrations)."""
+QUICK_VAE_EPOCHS = 5
+"""Epochs of the quick VAE's fit: about as many gradient steps over its ≈ 32k frames as 30
+epochs over the demonstrations' 6.5k were (``docs/learning.md``)."""
 QUICK_EVAL_ROWS = (0, 1, 2, 3, 4, 5, 6, 7)
 """The rows the quick profile's evaluation flights turn over: the six training rows, then the
 mixed orchard's unseen rows 6 and 7."""
@@ -197,19 +207,22 @@ def sized_dronet(side: int, trainer: TrainerConfig) -> DroNetTrainConfig:
 
 
 def quick_profile() -> DaggerProfile:
-    """Scaled down for a 2-core CPU: 20 m rows, one pilot flight per row, a `QUICK_SIDE` px
-    camera and a small VAE (latent 128, 30 epochs). The policy reads the latent mean: the
+    """Scaled down for a 2-core CPU: 20 m rows, one demonstration and `QUICK_VAE_FLIGHTS_PER_ROW`
+    VAE-only pilot flights per row, the paper's schedule of seasons, a `QUICK_SIDE` px camera and
+    a small VAE (latent 128, `QUICK_VAE_EPOCHS` epochs). The policy reads the latent mean: the
     posterior of a briefly trained VAE is close to the prior, so a sampled z is mostly noise.
     β is the paper's 3 scaled by the pixel count (96² / 128²): the reconstruction term is summed
     over pixels, so on smaller frames the paper's β weighs the KL term more and the latent
     collapses (``docs/dagger.md`` has the measurements).
 
-    Three departures make its loop learn (``docs/learning.md``): the policy is fitted on every
+    Four departures make its loop learn (``docs/learning.md``): the policy is fitted on every
     demonstration for its 30 epochs (no episode held out, no early stopping on a few hundred
-    held-out ticks), it is the mean of `QUICK_ENSEMBLE` MLPs, and the camera is 96 px rather
-    than 64 (the bare trees of winter are a pixel wide at 64). ``--paper-policy`` (see
+    held-out ticks), it is the mean of `QUICK_ENSEMBLE` MLPs, the take-overs weigh
+    `QUICK_INTERVENTION_WEIGHT` of a demonstration tick, and the camera is 96 px rather than 64
+    (the bare trees of winter are a pixel wide at 64). ``--paper-policy`` (see
     `paper_policy`) puts the paper's policy fitting back. Every fitted policy flies
-    `QUICK_EVAL_FLIGHTS` evaluation flights."""
+    `QUICK_EVAL_FLIGHTS` evaluation flights over `QUICK_EVAL_ROWS`, and the fly-straight
+    reference flies them once."""
     trainer = TrainerConfig(epochs=30, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
     demo, iterations = SCHEDULES["paper"]
     return DaggerProfile(
@@ -220,13 +233,13 @@ def quick_profile() -> DaggerProfile:
         eval_rows=QUICK_EVAL_ROWS,
         eval_reference=("builtin:straight",),
         demo_flights_per_row=1,
-        vae_flights_per_row=0,
+        vae_flights_per_row=QUICK_VAE_FLIGHTS_PER_ROW,
         sim=SimConfig(image_width=QUICK_SIDE, image_height=QUICK_SIDE),
         pilot=PilotConfig(),
         vae=VAETrainConfig(
             model=VAEConfig(image_size=QUICK_SIDE, latent_dim=128, channels=(16, 32, 64, 128, 128)),
             beta=3.0 * (QUICK_SIDE / 128) ** 2,
-            trainer=trainer,
+            trainer=dataclasses.replace(trainer, epochs=QUICK_VAE_EPOCHS),
             recon_grid=8,
         ),
         eval_flights=QUICK_EVAL_FLIGHTS,
@@ -237,6 +250,7 @@ def quick_profile() -> DaggerProfile:
                                ensemble=QUICK_ENSEMBLE),
             trainer=dataclasses.replace(trainer, epochs=30, batch_size=128, val_fraction=0.0, patience=0),
             sample_latent=False,
+            intervention_weight=QUICK_INTERVENTION_WEIGHT,
         ),
     )
 
@@ -266,10 +280,12 @@ def tiny_profile() -> DaggerProfile:
 
 def paper_policy(profile: DaggerProfile) -> DaggerProfile:
     """``profile`` with the quick profile's departures in fitting the policy undone: one MLP,
-    early stopping on a held-out tenth of the episodes (patience 5), as before."""
+    early stopping on a held-out tenth of the episodes (patience 5), the take-overs weighed as
+    the demonstrations."""
     policy = dataclasses.replace(
         profile.policy, model=dataclasses.replace(profile.policy.model, ensemble=1),
-        trainer=dataclasses.replace(profile.policy.trainer, val_fraction=0.1, patience=5))
+        trainer=dataclasses.replace(profile.policy.trainer, val_fraction=0.1, patience=5),
+        intervention_weight=1.0)
     return dataclasses.replace(profile, policy=policy)
 
 
