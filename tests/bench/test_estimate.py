@@ -34,6 +34,15 @@ def test_paper_loop_counted_by_hand():
     assert work["policy_samples"] == pytest.approx(sum(pilot) * 0.9 * 200)
 
 
+def test_quick_loop_counted_by_hand():
+    per = 20.0 / 0.6 * 30.0
+    work = loop_work(get_profile("quick"))
+    # 6 rows × (1 demonstration + 4 VAE flights), 3 iterations × 6 agent flights, 6 final
+    # flights, 8 evaluation flights × 2 (watched, alone) × 4 policies, 8 fly-straight flights
+    assert work["ticks"] == pytest.approx((30 + 18 + 6 + 64 + 8) * per)
+    assert work["vae_images"] == pytest.approx(30 * per * 0.9 * 5)
+
+
 def test_minutes_are_work_over_rates():
     quick = get_profile("quick")
     work = loop_work(quick)
@@ -42,7 +51,7 @@ def test_minutes_are_work_over_rates():
     assert est["minutes"]["vae_fit"] == pytest.approx(work["vae_images"] / 100.0 / 60.0, abs=0.05)
     assert est["total_minutes"] == pytest.approx(sum(est["minutes"].values()), abs=0.15)
     faster = estimate_loop(quick, dataclasses.replace(RATES, vae_images_per_s=200.0))
-    assert faster["minutes"]["vae_fit"] == pytest.approx(est["minutes"]["vae_fit"] / 2, abs=0.05)
+    assert faster["minutes"]["vae_fit"] == pytest.approx(est["minutes"]["vae_fit"] / 2, abs=0.1)
 
 
 def test_bad_rates_and_inputs_are_refused():

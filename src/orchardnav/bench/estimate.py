@@ -86,6 +86,7 @@ def loop_work(profile: DaggerProfile, intervention_rate: float = 0.2) -> dict[st
     fitted = profile.iterations + 1
     ticks = vae_ticks + profile.iterations * agent_ticks
     ticks += rows * profile.eval_flights_per_row * per_flight + 2 * profile.eval_flights * fitted * per_flight
+    ticks += len(profile.eval_reference) * profile.eval_flights * per_flight  # watched, once a run
     vae_fit = profile.vae.trainer
     vae_images = vae_ticks * (1.0 - vae_fit.val_fraction) * vae_fit.epochs
     if profile.retrain_vae or profile.finetune_vae_epochs:
