@@ -277,3 +277,19 @@ def test_dagger_camera_flag_sets_camera_vae_and_beta(tmp_path) -> None:
     saved = load_yaml(DaggerProfile, tmp_path / "w" / "profile.yaml")
     assert (saved.sim.image_width, saved.sim.image_height, saved.vae.model.image_size) == (64, 64, 64)
     assert saved.vae.beta == tiny_profile().vae.beta * 4  # per pixel as heavy as at 32 px
+
+
+def test_dagger_schedule_and_replay_flags_set_the_flight_plan(tmp_path) -> None:
+    from orchardnav.config import load_yaml
+    from orchardnav.imitation import DaggerProfile
+
+    invoke("dagger", "--workdir", str(tmp_path / "w"), "--profile", "tiny", "--schedule", "all",
+           "--replay-flights", "--iterations", "0", "--workers", "1", "--no-progress")
+    saved = load_yaml(DaggerProfile, tmp_path / "w" / "profile.yaml")
+    assert saved.replay_flights and (saved.demo_seasons, saved.iteration_seasons) == ((), ())
+    # The tiny profile flies summer only: the paper's schedule names seasons it has not.
+    res = _cli("dagger", "--workdir", str(tmp_path / "p"), "--profile", "tiny", "--schedule", "paper")
+    assert res.returncode == 2 and "--schedule paper: demo_seasons must be among" in res.stderr, res.stderr
+    res = _cli("dagger", "--workdir", str(tmp_path / "p"), "--profile", "tiny", "--schedule", "spring")
+    assert res.returncode == 2 and "one of paper, all" in res.stderr, res.stderr
+    assert not (tmp_path / "p").exists()
