@@ -170,8 +170,9 @@ def standard_reproduce() -> ReproduceProfile:
                             orchard_flights_per_row=1, speed_flights_per_row=1)
 
 
-REPRODUCE_QUICK_VAE_EPOCHS = 20
-"""Epochs of the VAE's fit in the quick reproduction (the quick loop's: 30)."""
+REPRODUCE_QUICK_VAE_EPOCHS = 3
+"""Epochs of the VAE's fit in the quick reproduction (the quick loop's: 5, over its ≈ 32k
+frames; 20 of 30 before the loop's VAE-only flights)."""
 REPRODUCE_QUICK_DRONET_EPOCHS = 7
 """Epochs of each DroNet fit in the quick reproduction (the quick loop's: 10). Both fits are cut
 to about two thirds of the quick loop's, so that the whole report fits an hour on a 2-core CPU
