@@ -265,9 +265,10 @@ def closed_loop_runs(tmp_path_factory):
 
     from orchardnav.data.reader import FlightDataset
     from orchardnav.imitation import DATASET_DIR, aggregate, quick_profile, roll_out
+    from orchardnav.imitation.profile import demonstrations_only
 
     workdir = tmp_path_factory.mktemp("baselines_closed_loop")
-    profile = dataclasses.replace(quick_profile(), iterations=0)
+    profile = demonstrations_only(quick_profile())
     aggregate(workdir, roll_out(profile, 0, workdir, workers=None, progress=False))
     ds = FlightDataset(workdir / DATASET_DIR)
     ross = train_baseline("ross2013", ds, workdir / "ross2013", Ross2013TrainConfig(progress=False))

@@ -12,6 +12,7 @@ from train_helpers import fly_training_rows_alone
 
 from orchardnav.controller import ConstantController
 from orchardnav.imitation import aggregate, fit, quick_profile, roll_out
+from orchardnav.imitation.profile import demonstrations_only
 from orchardnav.imitation.steps import vae_run_for
 from orchardnav.models.registry import load_controller
 
@@ -28,7 +29,7 @@ def trained(tmp_path_factory):
 
     workdir = tmp_path_factory.mktemp("closed_loop")
     # A few minutes of the pilot's flying: the quick profile's demonstrations (6 rows × 20 m ≈ 3.5 min).
-    profile = dataclasses.replace(quick_profile(), iterations=0)
+    profile = demonstrations_only(quick_profile())
     results = roll_out(profile, 0, workdir, workers=None, progress=False)
     aggregate(workdir, results)
     policy = fit(profile, 0, workdir)
