@@ -42,8 +42,8 @@ def condition_plan(
 
     ``rotate_every`` > 0 shifts the seasons by one after every that many triples: a plan of
     flights that cycles over the rows then flies each row in every season in turn, whatever the
-    number of rows. ``start`` shifts them all by that
-    many seasons (each iteration's new flights fly a row in the next season).
+    number of rows. ``start`` shifts them all by that many seasons (each iteration's new flights
+    fly a row in the next season).
     """
     seasons = seasons or profile.seasons
     rng = np.random.default_rng(seed)
@@ -93,9 +93,9 @@ def flight_specs(
     conditions = condition_plan(profile, len(plan), [profile.seed, 7, drawn] if drawn else [profile.seed, 7],
                                 rotate_every=len(profile.rows), seasons=flight_seasons(profile, it),
                                 start=drawn)
+    base = 500_000 if profile.replay_flights else 100_000 + it * FLIGHTS_PER_ITERATION_SEED
     specs = []
     for (row, j), (season, tod, weather) in sorted(zip(plan, conditions, strict=True)):
-        base = 500_000 if profile.replay_flights else 100_000 + it * FLIGHTS_PER_ITERATION_SEED
         specs.append(FlightSpec(
             key=f"{FINAL if final else f'it{it}'}-r{row}-{j}", mode="shared", controller=str(controller_run),
             controller_name=profile.controller,
@@ -179,6 +179,5 @@ def eval_specs(profile: DaggerProfile, iteration: int, controller_run: Path) -> 
 def reference_specs(profile: DaggerProfile, name: str) -> list[FlightSpec]:
     """The watched evaluation flights (`eval_specs`) flown by the reference controller ``name``
     (a built-in: it learns nothing, so one set of flights serves every policy of the run)."""
-    return [dataclasses.replace(s, key=s.key, controller=name, controller_name=name, iteration=0,
-                                tags=("eval", "reference"))
+    return [dataclasses.replace(s, controller=name, controller_name=name, tags=("eval", "reference"))
             for s in eval_specs(profile, 0, Path(name)) if s.mode == "shared"]

@@ -215,8 +215,8 @@ def quick_profile() -> DaggerProfile:
     over pixels, so on smaller frames the paper's β weighs the KL term more and the latent
     collapses (``docs/dagger.md`` has the measurements).
 
-    Four departures make its loop learn (``docs/learning.md``): the policy is fitted on every
-    demonstration for its 30 epochs (no episode held out, no early stopping on a few hundred
+    Four departures from the paper (``docs/learning.md`` measures each): the policy is fitted on
+    every demonstration for its 30 epochs (no episode held out, no early stopping on a few hundred
     held-out ticks), it is the mean of `QUICK_ENSEMBLE` MLPs, the take-overs weigh
     `QUICK_INTERVENTION_WEIGHT` of a demonstration tick, and the camera is 96 px rather than 64
     (the bare trees of winter are a pixel wide at 64). ``--paper-policy`` (see

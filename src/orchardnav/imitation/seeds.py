@@ -101,6 +101,21 @@ def _paired(per_seed: dict[str, dict[str, Any]], a: str, b: str) -> dict[str, An
     return {**res, "mean_difference": float(np.mean(diffs)), "n": len(diffs)}
 
 
+EVALUATION_ENTRIES = {
+    "eval_rate": "eval_intervention_rate",
+    "eval_rates": "eval_intervention_rates",
+    "eval_training_rows": "eval_rate_training_rows",
+    "eval_unseen_rows": "eval_rate_unseen_rows",
+}
+"""A seed's table entries of a policy's or a reference's evaluation, and the summary's names."""
+
+
+def _add_evaluation(entry: dict[str, Any], key: str, summary_row: dict[str, Any]) -> None:
+    """Put the evaluation of a policy or a reference (a row of `summary.json`) under ``key``."""
+    for what, name in EVALUATION_ENTRIES.items():
+        entry[what][key] = summary_row.get(name)
+
+
 def seed_table(workdir: str | Path, seeds: list[int]) -> dict[str, Any]:
     """The results of the seeds' finished runs in ``workdir`` (see the module's docstring).
 
@@ -124,16 +139,10 @@ def seed_table(workdir: str | Path, seeds: list[int]) -> dict[str, Any]:
             if k > 0:
                 entry["rate"][f"iter_{k}"] = r["intervention_rate"]
                 entry["rates"][f"iter_{k}"] = r["intervention_rates"]
-            entry["eval_rate"][f"policy_{k}"] = r.get("eval_intervention_rate")
-            entry["eval_rates"][f"policy_{k}"] = r.get("eval_intervention_rates")
-            entry["eval_training_rows"][f"policy_{k}"] = r.get("eval_rate_training_rows")
-            entry["eval_unseen_rows"][f"policy_{k}"] = r.get("eval_rate_unseen_rows")
+            _add_evaluation(entry, f"policy_{k}", r)
             entry["alone_m"][f"policy_{k}"] = r.get("alone_distance_m")
         for name, ref in summary.get("references", {}).items():
-            entry["eval_rate"][name] = ref.get("eval_intervention_rate")
-            entry["eval_rates"][name] = ref.get("eval_intervention_rates")
-            entry["eval_training_rows"][name] = ref.get("eval_rate_training_rows")
-            entry["eval_unseen_rows"][name] = ref.get("eval_rate_unseen_rows")
+            _add_evaluation(entry, name, ref)
         if "final" in rows:
             entry["rate"]["final"] = rows["final"]["intervention_rate"]
             entry["rates"]["final"] = rows["final"]["intervention_rates"]
