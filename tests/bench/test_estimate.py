@@ -43,6 +43,16 @@ def test_quick_loop_counted_by_hand():
     assert work["vae_images"] == pytest.approx(30 * per * 0.9 * 5)
 
 
+def test_labelled_vae_flights_are_counted_as_demonstrations():
+    per = 20.0 / 0.6 * 30.0
+    quick = get_profile("quick")
+    off = loop_work(dataclasses.replace(quick, label_vae_flights=False), intervention_rate=0.0)
+    on = loop_work(dataclasses.replace(quick, label_vae_flights=True), intervention_rate=0.0)
+    # 6 demonstrations, and of the 24 VAE-only flights the 16 of summer and autumn
+    assert off["encoded_images"] == pytest.approx(4 * 6 * per)
+    assert on["encoded_images"] == pytest.approx(4 * 22 * per)
+
+
 def test_minutes_are_work_over_rates():
     quick = get_profile("quick")
     work = loop_work(quick)

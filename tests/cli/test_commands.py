@@ -279,14 +279,15 @@ def test_dagger_camera_flag_sets_camera_vae_and_beta(tmp_path) -> None:
     assert saved.vae.beta == tiny_profile().vae.beta * 4  # per pixel as heavy as at 32 px
 
 
-def test_dagger_schedule_and_replay_flags_set_the_flight_plan(tmp_path) -> None:
+def test_dagger_schedule_replay_and_label_flags_set_the_flight_plan(tmp_path) -> None:
     from orchardnav.config import load_yaml
     from orchardnav.imitation import DaggerProfile
 
     invoke("dagger", "--workdir", str(tmp_path / "w"), "--profile", "tiny", "--schedule", "all",
-           "--replay-flights", "--iterations", "0", "--workers", "1", "--no-progress")
+           "--replay-flights", "--label-vae-flights", "--iterations", "0", "--workers", "1", "--no-progress")
     saved = load_yaml(DaggerProfile, tmp_path / "w" / "profile.yaml")
     assert saved.replay_flights and (saved.demo_seasons, saved.iteration_seasons) == ((), ())
+    assert saved.label_vae_flights
     # The tiny profile flies summer only: the paper's schedule names seasons it has not.
     res = _cli("dagger", "--workdir", str(tmp_path / "p"), "--profile", "tiny", "--schedule", "paper")
     assert res.returncode == 2 and "--schedule paper: demo_seasons must be among" in res.stderr, res.stderr

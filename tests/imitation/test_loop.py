@@ -23,6 +23,7 @@ from orchardnav.imitation import (
     tiny_profile,
 )
 from orchardnav.imitation.profile import with_schedule
+from orchardnav.imitation.steps import labelled
 from orchardnav.keys import PILOT
 
 pytestmark = pytest.mark.filterwarnings("ignore:no validation set")
@@ -107,9 +108,19 @@ def test_aggregate_adds_each_flight_once(tiny_run, tmp_path):
     ids = aggregate(workdir, [res])  # already in: found by its flight tag, nothing added
     assert ids == json.loads((workdir / "iter_1" / "aggregate.json").read_text())["episodes"]
     assert len(FlightDataset(workdir / "dataset").episode_ids) == 2
-    counts = label([res])
+    counts = label(tiny_profile(), [res])
     assert counts["demonstrations"] == int(res.pilot.sum())
     assert counts["frames"] == len(res.pilot)
+
+
+def test_vae_only_flights_give_demonstrations_in_the_demonstration_seasons_when_labelled():
+    profile = with_schedule(quick_profile(), "paper")  # demonstrations in summer and autumn
+    assert labelled(profile, ("flight:it0-r2-0",), "winter")
+    assert not labelled(dataclasses.replace(profile, label_vae_flights=False), ("vae-only",), "summer")
+    on = dataclasses.replace(profile, label_vae_flights=True)
+    assert labelled(on, ("vae-only",), "summer") and labelled(on, ("vae-only",), "autumn")
+    assert not labelled(on, ("vae-only",), "winter")
+    assert labelled(with_schedule(on, "all"), ("vae-only",), "winter")
 
 
 def test_profiles_plan_the_papers_scale():

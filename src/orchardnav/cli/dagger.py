@@ -32,7 +32,7 @@ PROFILE_STYLE = FlagStyle(
     unprefixed=("conditions",),
     only=("controller", "iterations", "conditions", "demo_flights_per_row", "vae_flights_per_row",
           "rollout_flights_per_row", "eval_flights_per_row", "eval_flights", "retrain_vae",
-          "finetune_vae_epochs", "replay_flights", "seed"),
+          "finetune_vae_epochs", "replay_flights", "label_vae_flights", "seed"),
     hidden=frozenset({("conditions", k) for k in ("row", "season", "time_of_day", "weather")}),
 )
 """The loop's scale and seed, and what every flight shares (orchard, row length, speed, height);

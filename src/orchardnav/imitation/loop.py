@@ -260,7 +260,7 @@ def run_iteration(
     metrics_path = here / "metrics.json"
     if not metrics_path.exists():
         results = roll_out(profile, k, workdir, policy, workers, progress, flier)
-        counts = label(results)
+        counts = label(profile, results)
         draw_maps(results, here / "maps")
         agg = here / "aggregate.json"
         if not agg.exists():

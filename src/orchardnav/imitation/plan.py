@@ -181,3 +181,12 @@ def reference_specs(profile: DaggerProfile, name: str) -> list[FlightSpec]:
     (a built-in: it learns nothing, so one set of flights serves every policy of the run)."""
     return [dataclasses.replace(s, controller=name, controller_name=name, tags=("eval", "reference"))
             for s in eval_specs(profile, 0, Path(name)) if s.mode == "shared"]
+
+
+def labelled(profile: DaggerProfile, tags: tuple[str, ...] | list[str], season: str) -> bool:
+    """Whether a flight with ``tags`` in ``season`` gives the policy demonstrations: every flight
+    but the ``vae-only`` ones, which give frames alone unless ``profile.label_vae_flights`` and
+    ``season`` is a demonstration season."""
+    if VAE_ONLY_TAG not in tags:
+        return True
+    return profile.label_vae_flights and season in (profile.demo_seasons or profile.seasons)

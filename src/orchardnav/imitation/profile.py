@@ -67,7 +67,11 @@ class DaggerProfile:
     demo_flights_per_row: int = 1
     """Iteration 0: pilot flights per row whose ticks are the initial demonstrations."""
     vae_flights_per_row: int = 4
-    """Iteration 0: further pilot flights per row that feed the VAE only."""
+    """Iteration 0: further pilot flights per row that feed the VAE only (see `label_vae_flights`)."""
+    label_vae_flights: bool = False
+    """The VAE-only flights of the demonstration seasons (`demo_seasons`) give the policy
+    demonstrations too, labelled with the pilot's own commands; those of other seasons give
+    frames alone (the paper: every VAE image unlabelled)."""
     rollout_flights_per_row: int = 1
     """Iterations ≥ 1: agent flights per row under the pilot's watch."""
     eval_flights_per_row: int = 1

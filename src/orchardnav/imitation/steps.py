@@ -26,10 +26,10 @@ from orchardnav.eval.rollout import Flier, FlightResult, RolloutConfig, run_flig
 from orchardnav.imitation.plan import (
     EVAL_DIR,
     FINAL,
-    VAE_ONLY_TAG,
     eval_specs,
     flight_specs,
     iteration_dir,
+    labelled,
     reference_specs,
 )
 from orchardnav.imitation.profile import DaggerProfile
@@ -102,15 +102,16 @@ def evaluate_reference(
                        flier=flier)
 
 
-def label(results: list[FlightResult]) -> dict[str, int]:
+def label(profile: DaggerProfile, results: list[FlightResult]) -> dict[str, int]:
     """Which ticks become demonstrations: the pilot's (Algorithm 1, line "aggregate D_pilot").
 
     The recorder already marks each tick ``pilot`` or ``agent``; this counts them.
-    ``vae-only`` flights give frames but no demonstrations.
+    ``vae-only`` flights give frames but no demonstrations (`labelled`).
     """
     frames = sum(len(r.pilot) for r in results)
     pilot = sum(int(r.pilot.sum()) for r in results)
-    demos = sum(int(r.pilot.sum()) for r in results if VAE_ONLY_TAG not in r.spec.tags)
+    demos = sum(int(r.pilot.sum()) for r in results
+                if labelled(profile, r.spec.tags, r.spec.conditions.season))
     return {"frames": frames, "demonstrations": demos, "agent_ticks": frames - pilot}
 
 
@@ -180,13 +181,14 @@ def fit(profile: DaggerProfile, iteration: int, workdir: str | Path) -> Path:
 
     The VAE (iteration 0, or every iteration with ``retrain_vae``; fine-tuned every iteration
     with ``finetune_vae_epochs``) sees every frame; the policy
-    sees the pilot's ticks of every iteration ≤ ``iteration`` except ``vae-only`` flights.
+    sees the pilot's ticks of every iteration ≤ ``iteration`` of the `labelled` flights.
     """
     workdir = Path(workdir)
     ds = FlightDataset(workdir / DATASET_DIR)
     here = iteration_dir(workdir, iteration)
     frames = [e.id for e in ds.episodes if e.meta.iteration <= iteration]
-    demos = [e.id for e in ds.episodes if e.meta.iteration <= iteration and VAE_ONLY_TAG not in e.meta.tags]
+    demos = [e.id for e in ds.episodes
+             if e.meta.iteration <= iteration and labelled(profile, e.meta.tags, e.meta.conditions.season)]
     if profile.controller != "vae":
         cfg = baseline_config(profile, iteration)
         return _train(here / "policy", lambda resume: train_baseline(
