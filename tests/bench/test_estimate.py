@@ -48,9 +48,9 @@ def test_labelled_vae_flights_are_counted_as_demonstrations():
     quick = get_profile("quick")
     off = loop_work(dataclasses.replace(quick, label_vae_flights=False), intervention_rate=0.0)
     on = loop_work(dataclasses.replace(quick, label_vae_flights=True), intervention_rate=0.0)
-    # 6 demonstrations, and of the 24 VAE-only flights the 16 of summer and autumn
+    # 6 demonstrations, and labelled the 24 VAE-only flights too
     assert off["encoded_images"] == pytest.approx(4 * 6 * per)
-    assert on["encoded_images"] == pytest.approx(4 * 22 * per)
+    assert on["encoded_images"] == pytest.approx(4 * 30 * per)
 
 
 def test_minutes_are_work_over_rates():

@@ -22,8 +22,8 @@ from orchardnav.imitation import (
     run_dagger,
     tiny_profile,
 )
+from orchardnav.imitation.plan import labelled
 from orchardnav.imitation.profile import with_schedule
-from orchardnav.imitation.steps import labelled
 from orchardnav.keys import PILOT
 
 pytestmark = pytest.mark.filterwarnings("ignore:no validation set")
@@ -113,14 +113,12 @@ def test_aggregate_adds_each_flight_once(tiny_run, tmp_path):
     assert counts["frames"] == len(res.pilot)
 
 
-def test_vae_only_flights_give_demonstrations_in_the_demonstration_seasons_when_labelled():
-    profile = with_schedule(quick_profile(), "paper")  # demonstrations in summer and autumn
-    assert labelled(profile, ("flight:it0-r2-0",), "winter")
-    assert not labelled(dataclasses.replace(profile, label_vae_flights=False), ("vae-only",), "summer")
-    on = dataclasses.replace(profile, label_vae_flights=True)
-    assert labelled(on, ("vae-only",), "summer") and labelled(on, ("vae-only",), "autumn")
-    assert not labelled(on, ("vae-only",), "winter")
-    assert labelled(with_schedule(on, "all"), ("vae-only",), "winter")
+def test_vae_only_flights_give_demonstrations_only_when_labelled():
+    profile = dataclasses.replace(tiny_profile(), label_vae_flights=False)
+    assert labelled(profile, ("flight:it0-r2-0",))
+    assert not labelled(profile, ("vae-only",))
+    assert labelled(dataclasses.replace(profile, label_vae_flights=True), ("vae-only",))
+    assert quick_profile().label_vae_flights and not paper_profile().label_vae_flights
 
 
 def test_profiles_plan_the_papers_scale():

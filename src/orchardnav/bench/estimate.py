@@ -81,8 +81,7 @@ def loop_work(profile: DaggerProfile, intervention_rate: float = 0.2) -> dict[st
         raise OrchardNavError(f"intervention_rate must be in [0, 1], got {intervention_rate}")
     per_flight = ticks_per_flight(profile)
     rows = len(profile.rows)
-    demo_ticks = sum(labelled(profile, s.tags, s.conditions.season)
-                     for s in flight_specs(profile, 0, None)) * per_flight
+    demo_ticks = sum(labelled(profile, s.tags) for s in flight_specs(profile, 0, None)) * per_flight
     vae_ticks = rows * (profile.demo_flights_per_row + profile.vae_flights_per_row) * per_flight
     agent_ticks = rows * profile.rollout_flights_per_row * per_flight  # per iteration
     fitted = profile.iterations + 1

@@ -183,10 +183,7 @@ def reference_specs(profile: DaggerProfile, name: str) -> list[FlightSpec]:
             for s in eval_specs(profile, 0, Path(name)) if s.mode == "shared"]
 
 
-def labelled(profile: DaggerProfile, tags: tuple[str, ...] | list[str], season: str) -> bool:
-    """Whether a flight with ``tags`` in ``season`` gives the policy demonstrations: every flight
-    but the ``vae-only`` ones, which give frames alone unless ``profile.label_vae_flights`` and
-    ``season`` is a demonstration season."""
-    if VAE_ONLY_TAG not in tags:
-        return True
-    return profile.label_vae_flights and season in (profile.demo_seasons or profile.seasons)
+def labelled(profile: DaggerProfile, tags: tuple[str, ...] | list[str]) -> bool:
+    """Whether a flight with ``tags`` gives the policy demonstrations: every flight but the
+    ``vae-only`` ones, which give frames alone unless ``profile.label_vae_flights``."""
+    return profile.label_vae_flights or VAE_ONLY_TAG not in tags

@@ -69,9 +69,8 @@ class DaggerProfile:
     vae_flights_per_row: int = 4
     """Iteration 0: further pilot flights per row that feed the VAE only (see `label_vae_flights`)."""
     label_vae_flights: bool = False
-    """The VAE-only flights of the demonstration seasons (`demo_seasons`) give the policy
-    demonstrations too, labelled with the pilot's own commands; those of other seasons give
-    frames alone (the paper: every VAE image unlabelled)."""
+    """The VAE-only flights give the policy demonstrations too, labelled with the pilot's own
+    commands, in every season they fly (the paper: its VAE images are unlabelled)."""
     rollout_flights_per_row: int = 1
     """Iterations ≥ 1: agent flights per row under the pilot's watch."""
     eval_flights_per_row: int = 1
@@ -179,10 +178,10 @@ measures 64 against 96)."""
 QUICK_EVAL_FLIGHTS = 8
 """Evaluation flights of each fitted policy in the quick profile, each flown watched and alone
 (12 until the instrument's version 2: eight keep a seed of the loop within its time, ``README.md``)."""
-QUICK_INTERVENTION_WEIGHT = 0.3
-"""Loss weight of the take-overs' ticks against the demonstrations' in the quick policy's fit
-(the paper: 1): unweighted, their large commands make the policy steer harder on every frame
-and its rate on never-trained flights rises with each iteration (``docs/learning.md``)."""
+QUICK_POLICY_EPOCHS = 10
+"""Epochs of the quick policy's fit over its ≈ 32k demonstrations (the pilot's commands on all
+30 flights of iteration 0): about the gradient steps that 30 epochs over the six demonstrations
+alone were, and a seed stays within its time (``docs/learning.md``)."""
 QUICK_VAE_FLIGHTS_PER_ROW = 4
 """Pilot flights per row in the quick profile that feed its VAE only, in every season: with the
 demonstrations, five times their frames (the paper's VAE set is 4.7× its demonstrations)."""
@@ -219,12 +218,13 @@ def quick_profile() -> DaggerProfile:
     over pixels, so on smaller frames the paper's β weighs the KL term more and the latent
     collapses (``docs/dagger.md`` has the measurements).
 
-    Four departures from the paper (``docs/learning.md`` measures each): the policy is fitted on
-    every demonstration for its 30 epochs (no episode held out, no early stopping on a few hundred
-    held-out ticks), it is the mean of `QUICK_ENSEMBLE` MLPs, the take-overs weigh
-    `QUICK_INTERVENTION_WEIGHT` of a demonstration tick, and the camera is 96 px rather than 64
-    (the bare trees of winter are a pixel wide at 64). ``--paper-policy`` (see
-    `paper_policy`) puts the paper's policy fitting back. Every fitted policy flies
+    Four departures from the paper (``docs/learning.md`` measures each): the VAE-only flights'
+    pilot commands are demonstrations too (`label_vae_flights`: the six demonstrations alone
+    leave a policy that predicts nothing on other flights), the policy is fitted on every
+    demonstration for `QUICK_POLICY_EPOCHS` epochs (no episode held out, no early stopping on a
+    few hundred held-out ticks), it is the mean of `QUICK_ENSEMBLE` MLPs, and the camera is
+    96 px rather than 64 (the bare trees of winter are a pixel wide at 64). ``--paper-policy``
+    (see `paper_policy`) puts the paper's policy fitting back. Every fitted policy flies
     `QUICK_EVAL_FLIGHTS` evaluation flights over `QUICK_EVAL_ROWS`, and the fly-straight
     reference flies them once."""
     trainer = TrainerConfig(epochs=30, batch_size=32, lr=1e-3, patience=0, device="cpu", progress=False)
@@ -238,6 +238,7 @@ def quick_profile() -> DaggerProfile:
         eval_reference=("builtin:straight",),
         demo_flights_per_row=1,
         vae_flights_per_row=QUICK_VAE_FLIGHTS_PER_ROW,
+        label_vae_flights=True,
         sim=SimConfig(image_width=QUICK_SIDE, image_height=QUICK_SIDE),
         pilot=PilotConfig(),
         vae=VAETrainConfig(
@@ -252,9 +253,9 @@ def quick_profile() -> DaggerProfile:
         policy=PolicyTrainConfig(
             model=PolicyConfig(hidden=(256, 256), latent_dim=128, state_inputs=POLICY_STATE,
                                ensemble=QUICK_ENSEMBLE),
-            trainer=dataclasses.replace(trainer, epochs=30, batch_size=128, val_fraction=0.0, patience=0),
+            trainer=dataclasses.replace(trainer, epochs=QUICK_POLICY_EPOCHS, batch_size=128,
+                                        val_fraction=0.0, patience=0),
             sample_latent=False,
-            intervention_weight=QUICK_INTERVENTION_WEIGHT,
         ),
     )
 

@@ -110,8 +110,7 @@ def label(profile: DaggerProfile, results: list[FlightResult]) -> dict[str, int]
     """
     frames = sum(len(r.pilot) for r in results)
     pilot = sum(int(r.pilot.sum()) for r in results)
-    demos = sum(int(r.pilot.sum()) for r in results
-                if labelled(profile, r.spec.tags, r.spec.conditions.season))
+    demos = sum(int(r.pilot.sum()) for r in results if labelled(profile, r.spec.tags))
     return {"frames": frames, "demonstrations": demos, "agent_ticks": frames - pilot}
 
 
@@ -187,8 +186,7 @@ def fit(profile: DaggerProfile, iteration: int, workdir: str | Path) -> Path:
     ds = FlightDataset(workdir / DATASET_DIR)
     here = iteration_dir(workdir, iteration)
     frames = [e.id for e in ds.episodes if e.meta.iteration <= iteration]
-    demos = [e.id for e in ds.episodes
-             if e.meta.iteration <= iteration and labelled(profile, e.meta.tags, e.meta.conditions.season)]
+    demos = [e.id for e in ds.episodes if e.meta.iteration <= iteration and labelled(profile, e.meta.tags)]
     if profile.controller != "vae":
         cfg = baseline_config(profile, iteration)
         return _train(here / "policy", lambda resume: train_baseline(
