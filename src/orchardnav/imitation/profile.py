@@ -294,13 +294,19 @@ def paper_policy(profile: DaggerProfile) -> DaggerProfile:
     return dataclasses.replace(profile, policy=policy)
 
 
-def demonstrations_only(profile: DaggerProfile, vae_epochs: int = 30) -> DaggerProfile:
+def demonstrations_only(
+    profile: DaggerProfile, vae_epochs: int = 30, policy_epochs: int = 30
+) -> DaggerProfile:
     """``profile``'s iteration 0 alone as the quick profile had it before its VAE-only flights:
-    the demonstrations in every season, the VAE fitted on them for ``vae_epochs`` epochs, no
-    iterations (the closed-loop tests of a policy fitted on demonstrations)."""
-    trainer = dataclasses.replace(profile.vae.trainer, epochs=vae_epochs)
-    vae = dataclasses.replace(profile.vae, trainer=trainer)
-    return dataclasses.replace(profile, iterations=0, vae_flights_per_row=0, demo_seasons=(), vae=vae)
+    the demonstrations in every season, the VAE fitted on them for ``vae_epochs`` epochs and the
+    policy for ``policy_epochs``, no iterations (the closed-loop tests of a policy fitted on
+    demonstrations)."""
+    vae = dataclasses.replace(profile.vae, trainer=dataclasses.replace(
+        profile.vae.trainer, epochs=vae_epochs))
+    policy = dataclasses.replace(profile.policy, trainer=dataclasses.replace(
+        profile.policy.trainer, epochs=policy_epochs))
+    return dataclasses.replace(profile, iterations=0, vae_flights_per_row=0, demo_seasons=(), vae=vae,
+                               policy=policy)
 
 
 def with_memory(profile: DaggerProfile, history: int, stride: int | None = None) -> DaggerProfile:
