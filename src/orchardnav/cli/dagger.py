@@ -200,7 +200,7 @@ dagger = command_with_flags(
         param("workdir", Path,
               typer.Option(..., "--workdir", help="Folder of the run; rerun on it to continue.")),
         param("profile", str, typer.Option(
-            "quick", help=f"One of {', '.join(PROFILES)}: quick (2-core CPU, about 18 min), paper (the "
+            "quick", help=f"One of {', '.join(PROFILES)}: quick (2-core CPU, about 22 min), paper (the "
                           "paper's scale, for a GPU machine), tiny (seconds, for checks).")),
         _WORKERS,
         BACKEND,

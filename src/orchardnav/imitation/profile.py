@@ -2,7 +2,7 @@
 
 A profile is saved as ``profile.yaml`` in its workdir; a rerun must ask for the same one. The
 named profiles (`PROFILES`) are ``paper`` (the paper's scale, for a GPU), ``quick`` (a 2-core
-CPU, about 18 minutes on a quiet one) and ``tiny`` (seconds, for tests); their measured results are in
+CPU, about 22 minutes on a quiet one) and ``tiny`` (seconds, for tests); their measured results are in
 ``docs/dagger.md``.
 """
 
