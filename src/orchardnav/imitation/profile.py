@@ -181,7 +181,7 @@ QUICK_EVAL_FLIGHTS = 8
 QUICK_POLICY_EPOCHS = 10
 """Epochs of the quick policy's fit over its ≈ 32k demonstrations (the pilot's commands on all
 30 flights of iteration 0): about the gradient steps that 30 epochs over the six demonstrations
-alone were, and a seed stays within its time (``docs/learning.md``)."""
+alone were, which holds the fits' time down (``docs/learning.md``)."""
 QUICK_VAE_FLIGHTS_PER_ROW = 4
 """Pilot flights per row in the quick profile that feed its VAE only, in every season: with the
 demonstrations, five times their frames (the paper's VAE set is 4.7× its demonstrations)."""
